@@ -1,0 +1,1 @@
+"""Generated model code.  Written by `symgran generate`; do not edit by hand."""

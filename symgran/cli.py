@@ -1,0 +1,74 @@
+"""The ``symgran`` command line."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _generate(args) -> int:
+    # Deterministic output needs a fixed hash seed in the generating process.
+    if os.environ.get("PYTHONHASHSEED") != "0":
+        env = dict(os.environ, PYTHONHASHSEED="0")
+        os.execve(sys.executable, [sys.executable, "-m", "symgran", *sys.argv[1:]], env)
+    from .codegen.generate import (GenerateError, check_models, default_derivations_dir, default_generated_dir,
+                                   write_models)
+    from .symbolic.loader import DerivationError
+    derivations = Path(args.derivations) if args.derivations else default_derivations_dir()
+    out = Path(args.out) if args.out else default_generated_dir()
+    command = "symgran generate" + (" " + " ".join(args.models) if args.models else "")
+    try:
+        if args.check:
+            problems = check_models(derivations, out, args.models, command)
+            for p in problems:
+                print(f"symgran generate --check: {p}", file=sys.stderr)
+            if problems:
+                print("run `symgran generate` to regenerate", file=sys.stderr)
+                return 1
+            print(f"generated code in {out} is up to date")
+            return 0
+        for path in write_models(derivations, out, args.models, command):
+            print(f"wrote {path}")
+        return 0
+    except (GenerateError, DerivationError) as exc:
+        print(f"symgran generate: error: {exc}", file=sys.stderr)
+        print(f"nothing was written to {out}", file=sys.stderr)
+        return 2
+
+
+def _calibrate(args) -> int:
+    from .calibrate import calibrate
+    from .runtime import Model
+    result = calibrate(Model(args.model))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    for key, value in result.items():
+        if isinstance(value, dict):
+            print(f"{key}:")
+            for k, v in value.items():
+                print(f"    {k:16s} {v: .9g}")
+        else:
+            print(f"{key:20s} {value: .9g}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="symgran", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("generate", help="emit numpy and CasADi code from derivations/")
+    g.add_argument("models", nargs="*", help="models to generate (default: every derivation file)")
+    g.add_argument("--check", action="store_true", help="exit 1 and name stale files instead of writing")
+    g.add_argument("--derivations", help="folder of derivation files (default: the project's derivations/)")
+    g.add_argument("--out", help="output folder (default: the project's generated/)")
+    g.set_defaults(func=_generate)
+    c = sub.add_parser("calibrate", help="the paper's calibration numbers (Tables 4, 5) from generated code")
+    c.add_argument("--json", action="store_true")
+    c.add_argument("--model", default="granular")
+    c.set_defaults(func=_calibrate)
+    args = parser.parse_args(argv)
+    return args.func(args)

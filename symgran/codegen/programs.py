@@ -1,0 +1,51 @@
+"""The fixed set of programs every model exports, built from a DerivedModel.
+
+Signatures (numpy side, batch-first; ``...`` is any batch shape, and each
+argument may also be unbatched):
+
+    rhs(x, L, p)          -> f (..., 8)
+    rate_parts(x, L, p)   -> elastic rate (..., 8), inelastic rate (..., 8); f is their sum
+    rhs_jac(x, L, p)      -> f (..., 8), df/dx (..., 8, 8), df/dL (..., 8, 9)
+    stress(x, p)          -> T (..., 6)  [T11 T22 T33 T12 T13 T23]
+    stress_jac(x, p)      -> T (..., 6), dT/dx (..., 6, 8)
+    energetics(x, L, p)   -> stress power T·D, energy rate ρΣ̇, dissipation D (..., 3)
+    energy(x, p)          -> ρΣ (...,)
+    outputs(x, L, p)      -> diagnostics (..., n_outputs)
+    law_<name>(args..., p)-> one constitutive law alone
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..symbolic.derive import DerivedModel
+from .program import Program, program_from, with_jacobians
+
+__all__ = ["ProgramSet", "build_programs"]
+
+
+@dataclass(frozen=True)
+class ProgramSet:
+    rhs: Program
+    rate_parts: Program
+    rhs_jac: Program
+    stress: Program
+    stress_jac: Program
+    energetics: Program
+    energy: Program
+    outputs: Program
+    laws: dict
+
+
+def build_programs(d: DerivedModel) -> ProgramSet:
+    x, L = d.x, d.L
+    rhs = program_from({"f": ((8,), list(d.rhs))})
+    rate_parts = program_from({"elastic": ((8,), list(d.spec.elastic_rate)),
+                               "inelastic": ((8,), list(d.spec.inelastic_rate))})
+    rhs_jac = with_jacobians(rhs, [("f", x, "jac_x"), ("f", L, "jac_L")])
+    stress = program_from({"T": ((6,), list(d.stress))})
+    stress_jac = with_jacobians(stress, [("T", x, "jac_T_x")])
+    energetics = program_from({"energetics": ((3,), [d.stress_power, d.energy_rate, d.dissipation])})
+    energy = program_from({"energy": ((), [d.energy])})
+    outputs = program_from({"outputs": ((len(d.spec.outputs),), [e for _, e in d.spec.outputs])})
+    laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
+    return ProgramSet(rhs, rate_parts, rhs_jac, stress, stress_jac, energetics, energy, outputs, laws)

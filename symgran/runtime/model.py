@@ -1,0 +1,131 @@
+"""A generated model at run time: metadata, parameters and checked calls.
+
+Loads ``generated/<name>_numpy.py`` (and the CasADi module on demand) by
+package import or from a folder given by the user; never imports SymPy.
+Instances hold no global state; many can coexist with different parameters.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+from .validate import InvalidInputError, as_batch, check_finite, check_parameters, check_state
+
+__all__ = ["Model", "load_generated_module"]
+
+
+def load_generated_module(name: str, backend: str, directory=None):
+    module_name = f"{name}_{backend}"
+    if directory is None:
+        try:
+            return importlib.import_module(f"generated.{module_name}")
+        except ModuleNotFoundError as exc:
+            raise InvalidInputError(f"no generated model {name!r} ({backend}); run `symgran generate {name}`") from exc
+    path = Path(directory) / f"{module_name}.py"
+    if not path.exists():
+        raise InvalidInputError(f"no generated model file {path}; run `symgran generate {name} --out {directory}`")
+    spec = importlib.util.spec_from_file_location(f"symgran_generated_{abs(hash(str(path.resolve())))}_{module_name}",
+                                                  path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class Model:
+    """Checked access to one generated model.
+
+    >>> m = Model("granular"); p = m.parameters(G_s=2e4); f = m.rhs(x, L, p)
+    """
+
+    def __init__(self, name: str = "granular", directory=None, det_tol: float = 1e-8):
+        self.name = name
+        self.directory = directory
+        self.det_tol = det_tol
+        self.numpy = load_generated_module(name, "numpy", directory)
+        self._casadi_functions = None
+        n = self.numpy
+        self.state_names = n.STATE_NAMES
+        self.input_names = n.INPUT_NAMES
+        self.parameter_names = n.PARAMETER_NAMES
+        self.parameter_units = dict(zip(n.PARAMETER_NAMES, n.PARAMETER_UNITS))
+        self.defaults = dict(zip(n.PARAMETER_NAMES, n.PARAMETER_DEFAULTS))
+        self.output_names = n.OUTPUT_NAMES
+        self.stress_names = n.STRESS_NAMES
+
+    # -- parameters -----------------------------------------------------------
+    def parameters(self, overrides: dict | None = None, **kw) -> np.ndarray:
+        """Default parameter vector (Table 4, SI) with named overrides, checked."""
+        values = dict(self.defaults)
+        for key, value in {**(overrides or {}), **kw}.items():
+            if key not in values:
+                raise InvalidInputError(f"unknown parameter {key!r}; known parameters: {', '.join(self.parameter_names)}")
+            values[key] = float(value)
+        return self.check_parameters(np.array([values[k] for k in self.parameter_names]))
+
+    def check_parameters(self, p) -> np.ndarray:
+        return check_parameters(p, self.parameter_names, self.numpy.PARAMETER_BOUNDS)
+
+    def _p(self, p):
+        return self.parameters() if p is None else self.check_parameters(p)
+
+    def check_state(self, x, p=None):
+        x = as_batch(x, 8, "state x")
+        p = self._p(p)
+        phi_J = p[..., self.parameter_names.index("phi_J")] if "phi_J" in self.parameter_names else 1.0
+        return check_state(x, phi_J, self.det_tol)
+
+    # -- checked numpy calls -----------------------------------------------------
+    def _xLp(self, x, L, p):
+        p = self._p(p)
+        x = self.check_state(x, p)
+        L = as_batch(L, 9, "velocity gradient L")
+        return x, L, p
+
+    def rhs(self, x, L, p=None):
+        x, L, p = self._xLp(x, L, p)
+        return check_finite("rhs", self.numpy.rhs(x, L, p), x)
+
+    def rate_parts(self, x, L, p=None):
+        x, L, p = self._xLp(x, L, p)
+        out = self.numpy.rate_parts(x, L, p)
+        for name, v in zip(("elastic rate", "inelastic rate"), out):
+            check_finite(name, v, x)
+        return out
+
+    def rhs_jac(self, x, L, p=None):
+        x, L, p = self._xLp(x, L, p)
+        out = self.numpy.rhs_jac(x, L, p)
+        for name, v in zip(("rhs", "df/dx", "df/dL"), out):
+            check_finite(name, v, x)
+        return out
+
+    def stress(self, x, p=None):
+        p = self._p(p)
+        x = self.check_state(x, p)
+        return check_finite("stress", self.numpy.stress(x, p), x)
+
+    def energetics(self, x, L, p=None):
+        x, L, p = self._xLp(x, L, p)
+        return check_finite("energetics", self.numpy.energetics(x, L, p), x)
+
+    def outputs(self, x, L, p=None) -> dict:
+        x, L, p = self._xLp(x, L, p)
+        out = check_finite("outputs", self.numpy.outputs(x, L, p), x, allow_inf=True)
+        return {k: out[..., i] for i, k in enumerate(self.output_names)}
+
+    def law(self, name, *args, p=None):
+        fn = getattr(self.numpy, f"law_{name}", None)
+        if fn is None:
+            raise InvalidInputError(f"model {self.name!r} has no law {name!r}; laws: {', '.join(self.numpy.LAWS)}")
+        return check_finite(f"law {name}", fn(*args, self._p(p)), allow_inf=True)
+
+    # -- CasADi ---------------------------------------------------------------
+    def casadi_functions(self) -> dict:
+        """Named casadi.Functions (built once per Model instance)."""
+        if self._casadi_functions is None:
+            module = load_generated_module(self.name, "casadi", self.directory)
+            self._casadi_functions = module.build_functions()
+        return self._casadi_functions

@@ -1,0 +1,5 @@
+"""Symbolic side of symgran: tensors, guards, model specs and derivation."""
+from . import guards, tensors
+from .spec import Law, ModelBuilder, ModelSpec, Parameter, Quantity, SpecError
+
+__all__ = ["guards", "tensors", "Law", "ModelBuilder", "ModelSpec", "Parameter", "Quantity", "SpecError"]
