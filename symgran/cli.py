@@ -20,7 +20,7 @@ def _generate(args) -> int:
     from .symbolic.loader import DerivationError
     derivations = Path(args.derivations) if args.derivations else default_derivations_dir()
     out = Path(args.out) if args.out else default_generated_dir()
-    command = "symgran generate" + (" " + " ".join(args.models) if args.models else "")
+    command = "symgran generate"  # the same for one model or all, so files do not depend on how they were made
     try:
         if args.check:
             problems = check_models(derivations, out, args.models, command)

@@ -114,13 +114,18 @@ class CasadiPrinter(Printer):
             return self.emptyPrinter(expr)
         return f"({self._print(expr.lhs)} {op} {self._print(expr.rhs)})"
 
+    def _fold(self, fn, args):
+        # fold n-ary logic into nested binary calls (SymPy would re-flatten And(a, And(b, c)))
+        out = self._print(args[0])
+        for a in args[1:]:
+            out = f"{fn}({out}, {self._print(a)})"
+        return out
+
     def _print_And(self, expr):
-        return "ca.logic_and(" + ", ".join(self._print(a) for a in expr.args) + ")" if len(expr.args) == 2 \
-            else self._print(sp.And(expr.args[0], sp.And(*expr.args[1:])))
+        return self._fold("ca.logic_and", expr.args)
 
     def _print_Or(self, expr):
-        return "ca.logic_or(" + ", ".join(self._print(a) for a in expr.args) + ")" if len(expr.args) == 2 \
-            else self._print(sp.Or(expr.args[0], sp.Or(*expr.args[1:])))
+        return self._fold("ca.logic_or", expr.args)
 
     def _print_Not(self, expr):
         return f"ca.logic_not({self._print(expr.args[0])})"

@@ -75,18 +75,19 @@ def check_state(x, phi_J=1.0, det_tol=1e-8):
     for ok, msg, val in checks:
         if not np.all(ok):
             k = int(np.flatnonzero(~ok)[0])
-            extra = f" (phi_J = {phi_J[k]!r})" if "phi_J" in msg else ""
-            raise InvalidInputError(f"state outside the admissible set: {msg}{extra}; got {val[k]!r} at batch index {k}")
+            extra = f" (phi_J = {float(phi_J[k])!r})" if "phi_J" in msg else ""
+            raise InvalidInputError(f"state outside the admissible set: {msg}{extra}; got {float(val[k])!r} "
+                                    f"at batch index {k}")
     lam_min = np.linalg.eigvalsh(B)[:, 0]
     if np.any(lam_min <= 0):
         k = int(np.flatnonzero(lam_min <= 0)[0])
         raise InvalidInputError(f"state outside the admissible set: Be_bar must be symmetric positive definite; "
-                                f"smallest eigenvalue {lam_min[k]!r} at batch index {k}")
+                                f"smallest eigenvalue {float(lam_min[k])!r} at batch index {k}")
     det = np.linalg.det(B)
     if np.any(np.abs(det - 1) > det_tol):
         k = int(np.flatnonzero(np.abs(det - 1) > det_tol)[0])
         raise InvalidInputError(f"state outside the admissible set: |det Be_bar - 1| must be <= {det_tol!r}; "
-                                f"got {abs(det[k] - 1)!r} at batch index {k}")
+                                f"got {float(abs(det[k] - 1))!r} at batch index {k}")
     return x
 
 

@@ -79,7 +79,7 @@ def guarded_sqrt(u):
 
 def frobenius_norm(a: sp.Matrix):
     """|A| = sqrt(A . A), derivative 0 at A = 0."""
-    return guarded_sqrt(sp.expand(sum(a[i, j] ** 2 for i in range(a.rows) for j in range(a.cols))))
+    return guarded_sqrt(sum(a[i, j] ** 2 for i in range(a.rows) for j in range(a.cols)))
 
 
 def ratio_law(law, argument, numerator, denominator, at_zero_numerator):
@@ -98,8 +98,9 @@ def ratio_law(law, argument, numerator, denominator, at_zero_numerator):
     rewritten = sp.powsimp(rewritten, force=True)
     if n not in rewritten.free_symbols:
         raise ValueError(f"law {law} does not depend on {argument}")
-    _, den = sp.fraction(rewritten)
-    if sp.simplify(den.subs(d, 0)) == 0:
+    # The rewritten law must be finite at d = 0 (X -> infinity) for n > 0.
+    at_infinity = rewritten.subs(n, 1).subs(d, 0)
+    if at_infinity.has(sp.zoo, sp.oo, -sp.oo, sp.nan) or at_infinity.is_finite is False:
         raise ValueError(f"law {law} has no finite limit as {argument} -> infinity")
     expr = rewritten.subs({n: numerator, d: denominator})
     return sp.Piecewise((expr, numerator > 0), (at_zero_numerator, True))

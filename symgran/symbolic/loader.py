@@ -34,6 +34,8 @@ def load_derivation_module(path: Path):
     except Exception as exc:  # report which file, what, and where
         tb = traceback.extract_tb(exc.__traceback__)
         line = next((f.lineno for f in reversed(tb) if Path(f.filename).resolve() == path), None)
+        if isinstance(exc, SyntaxError) and exc.filename and Path(exc.filename).resolve() == path:
+            line = exc.lineno
         where = f"{path.name}" + (f", line {line}" if line else "")
         raise DerivationError(f"{where}: {type(exc).__name__}: {exc}") from exc
     module.__symgran_sources__ = getattr(module, "__symgran_sources__", [path])
