@@ -108,7 +108,8 @@ def build(name="granular", distortional_dissipation=DD_DERIVED, doc=None):
     # -- phi_c (26) -----------------------------------------------------------
     I_sym = sp.Symbol("I", nonnegative=True)
     phi_c_law = P["phi_J"] / (1 + P["a_c"] / P["phi_J"] * I_sym ** P["b_c"])     # (26)
-    phi_c = guards.ratio_law(phi_c_law, I_sym, q, s, at_zero_numerator=P["phi_J"])
+    phi_c = m.define("phi_c", guards.ratio_law(phi_c_law, I_sym, q, s, at_zero_numerator=P["phi_J"]),
+                     doc="steady-state solid fraction (26)")
 
     # -- kappa (48)-(51) -----------------------------------------------------
     # gamma_m solves gamma^3 - m gamma^2 - m = 0 (48); (49) is written with
@@ -131,8 +132,9 @@ def build(name="granular", distortional_dissipation=DD_DERIVED, doc=None):
     # throughout gamma_e <= (1 - C) kappa, and the division by gamma_e happens
     # only where gamma_e > (1 - C) kappa_c > 0.
     # <g> = <gamma_e - (1 - C) kappa> / gamma_e, with 1/gamma_e guarded at 0.
-    Gamma = (3 * eps_dot / (2 * P["C"] * kappa)
-             * guards.macaulay(gamma_e - (1 - P["C"]) * kappa) * guards.PosPow(gamma_e, -1))  # (32)
+    Gamma = m.define("Gamma", 3 * eps_dot / (2 * P["C"] * kappa)
+                     * guards.macaulay(gamma_e - (1 - P["C"]) * kappa) * guards.PosPow(gamma_e, -1),
+                     sign="nonnegative", doc="rate of inelastic distortion (32)")                 # (32)
     g = sp.Piecewise((-sp.oo, gamma_e <= 0), (1 - (1 - P["C"]) * kappa / gamma_e, True))
 
     # -- inelastic distortional rate (9) and its dissipation (14) -------------
@@ -152,7 +154,8 @@ def build(name="granular", distortional_dissipation=DD_DERIVED, doc=None):
     compaction = guards.macaulay(-trD)
     # Decision: a2/sqrt(eps_v) is singular as eps_v -> 0; eps_v is floored at
     # eps_v_floor there.  The bulking term keeps D >= 0 for any factor >= 0.
-    X = P["a2"] / sp.sqrt(guards.floor(eps_v, P["eps_v_floor"])) * guards.macaulay(phi_s - phi_c)
+    X = m.define("X_bulking", P["a2"] / sp.sqrt(guards.floor(eps_v, P["eps_v_floor"]))
+                 * guards.macaulay(phi_s - phi_c), sign="nonnegative", doc="(a2/sqrt(eps_v))<phi_s - phi_c> of (28)")
     phi_rate_over_phi = (
         sp.exp(-P["a1"] * phi_s / (P["phi_J"] - phi_s)) * compaction
         - X / (P["G_s"] * k_s + X * p) * D_d
@@ -160,6 +163,33 @@ def build(name="granular", distortional_dissipation=DD_DERIVED, doc=None):
     )                                                                                    # (28)
     phi_dot = phi_s * phi_rate_over_phi
     m.set_inelastic_rates(J_se=J_se * phi_rate_over_phi, phi_s=phi_dot, **inel_B)     # (6), (9), (28)
+    m.set_distortional_rate(**inel_B)
+
+    # -- dissipation certificate (29): D = sum of these terms, each >= 0 ---------
+    e, dl = sp.Symbol("e_v", positive=True), sp.Symbol("delta", positive=True)
+    c, c0 = sp.Symbol("c", positive=True), sp.Symbol("c0", nonnegative=True)
+    mp, m0 = sp.Symbol("m_phi", positive=True), sp.Symbol("m0_phi", nonnegative=True)
+    w, u = sp.Symbol("w_phi", positive=True), sp.Symbol("u_nu", positive=True)
+    L11, L22, L33 = L[0, 0], L[1, 1], L[2, 2]
+    compression = ("compression", {J_se: 1 / (1 + e)})        # J_se = 1 - eps_v, 0 < eps_v = e/(1+e) < 1
+    expansion = ("expansion", {J_se: 1 + dl})                 # J_se > 1: eps_v = 0, p = 0
+    m.set_certificate(
+        terms={
+            "compaction p e^(-a1 phi_s/(phi_J - phi_s)) <-D.I>": p * sp.exp(-P["a1"] * phi_s / (P["phi_J"] - phi_s))
+            * compaction,
+            "distortional G_s k_s/(G_s k_s + X p) D_d": P["G_s"] * k_s / (P["G_s"] * k_s + X * p) * D_d,
+            "to phi_c from below Gamma (a3 + a4 <-D.I>) eps_v <phi_c - phi_s> p":
+                Gamma * (P["a3"] + P["a4"] * compaction) * eps_v * guards.macaulay(phi_c - phi_s) * p,
+        },
+        branches=[
+            [compression, expansion],
+            [("compaction D.I < 0", {L33: -c - L11 - L22}), ("D.I >= 0", {L33: c0 - L11 - L22})],
+            [("phi_s > phi_c", {phi_c: phi_s - mp}), ("phi_s <= phi_c", {phi_c: phi_s + m0})],
+        ],
+        # 0 < phi_s < phi_J and -1 < nu_s < 1/2, written so SymPy's assumptions decide
+        margins={phi_s: P["phi_J"] * w / (1 + w), P["nu_s"]: -1 + sp.Rational(3, 2) * u / (1 + u)},
+        compression=compression, expansion=expansion,
+    )
 
     # -- outputs and standalone laws ------------------------------------------------
     m.output("p", p, "Pa", "pressure (13)")

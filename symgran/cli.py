@@ -57,6 +57,21 @@ def _calibrate(args) -> int:
     return 0
 
 
+def _verify(args) -> int:
+    from .symbolic.loader import DerivationError
+    from .verify import FAIL, NOT_PROVED, format_report, verify
+    try:
+        results = verify(args.model, args.derivations, args.generated, samples=args.samples)
+    except DerivationError as exc:
+        print(f"symgran verify: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps({"model": args.model, "checks": [r.to_dict() for r in results]}, indent=2, default=float))
+    else:
+        print(format_report(args.model, results))
+    return 1 if any(r.status in (FAIL, NOT_PROVED) for r in results) else 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="symgran", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -70,5 +85,12 @@ def main(argv=None) -> int:
     c.add_argument("--json", action="store_true")
     c.add_argument("--model", default="granular")
     c.set_defaults(func=_calibrate)
+    v = sub.add_parser("verify", help="prove D >= 0, unimodularity, hyperelastic reduction; check generated code")
+    v.add_argument("model", nargs="?", default="granular")
+    v.add_argument("--json", action="store_true")
+    v.add_argument("--derivations", help="folder of derivation files (default: the project's derivations/)")
+    v.add_argument("--generated", help="folder of generated code (default: the project's generated/)")
+    v.add_argument("--samples", type=int, default=100_000, help="falsification samples (default 100000)")
+    v.set_defaults(func=_verify)
     args = parser.parse_args(argv)
     return args.func(args)

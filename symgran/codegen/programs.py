@@ -39,13 +39,14 @@ class ProgramSet:
 def build_programs(d: DerivedModel) -> ProgramSet:
     x, L = d.x, d.L
     rhs = program_from({"f": ((8,), list(d.rhs))})
-    rate_parts = program_from({"elastic": ((8,), list(d.spec.elastic_rate)),
-                               "inelastic": ((8,), list(d.spec.inelastic_rate))})
+    E = d.spec.expand
+    rate_parts = program_from({"elastic": ((8,), [E(e) for e in d.spec.elastic_rate]),
+                               "inelastic": ((8,), [E(e) for e in d.spec.inelastic_rate])})
     rhs_jac = with_jacobians(rhs, [("f", x, "jac_x"), ("f", L, "jac_L")])
     stress = program_from({"T": ((6,), list(d.stress))})
     stress_jac = with_jacobians(stress, [("T", x, "jac_T_x")])
     energetics = program_from({"energetics": ((3,), [d.stress_power, d.energy_rate, d.dissipation])})
     energy = program_from({"energy": ((), [d.energy])})
-    outputs = program_from({"outputs": ((len(d.spec.outputs),), [e for _, e in d.spec.outputs])})
+    outputs = program_from({"outputs": ((len(d.spec.outputs),), [E(e) for _, e in d.spec.outputs])})
     laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
     return ProgramSet(rhs, rate_parts, rhs_jac, stress, stress_jac, energetics, energy, outputs, laws)

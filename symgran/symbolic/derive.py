@@ -51,25 +51,28 @@ class DerivedModel:
         return self.spec.parameter_symbols
 
 
-def energy_rate(spec: ModelSpec, rates) -> sp.Expr:
-    grad = [sp.diff(spec.energy, s) for s in spec.state_symbols]
-    return spec.density * sum(g * r for g, r in zip(grad, rates))
+def energy_rate(spec: ModelSpec, rates, opaque=False) -> sp.Expr:
+    X = (lambda e: sp.sympify(e)) if opaque else spec.expand
+    grad = [X(sp.diff(spec.energy, s)) for s in spec.state_symbols]
+    return X(spec.density) * sum(g * r for g, r in zip(grad, rates))
 
 
-def derive(spec: ModelSpec) -> DerivedModel:
+def derive(spec: ModelSpec, opaque=False) -> DerivedModel:
+    """Derived quantities; with ``opaque`` the named definitions stay symbols (for proofs)."""
+    X = (lambda e: sp.sympify(e)) if opaque else spec.expand
     L = spec.input_symbols
-    f = sp.Matrix([e + i for e, i in zip(spec.elastic_rate, spec.inelastic_rate)])
-    T = spec.stress
+    f = sp.Matrix([X(e) + X(i) for e, i in zip(spec.elastic_rate, spec.inelastic_rate)])
+    T = spec.stress.applyfunc(X)
     T6 = sp.Matrix(t.symmetric_components(T))
     Dm = t.sym(t.velocity_gradient(L))
     power = t.dot(T, Dm)
-    rate = energy_rate(spec, list(f))
+    rate = energy_rate(spec, list(f), opaque)
     return DerivedModel(
         spec=spec,
         rhs=f,
         stress=T6,
         stress_power=power,
-        energy=spec.density * spec.energy,
+        energy=X(spec.density * spec.energy),
         energy_rate=rate,
         dissipation=power - rate,
     )

@@ -22,11 +22,12 @@ class PosPow(sp.Function):
 
     @classmethod
     def eval(cls, u, k):
-        if u.is_number and u.is_extended_real:
-            if u.is_positive:
-                return u ** k
-            if u.is_nonpositive:
-                return sp.Integer(0)
+        # Decided by SymPy's assumptions, so that a branch substitution (e.g.
+        # J_se = 1 + delta with delta > 0) resolves the guard symbolically.
+        if u.is_positive:
+            return u ** k
+        if u.is_nonpositive:
+            return sp.Integer(0)
         return None
 
     def fdiff(self, argindex=1):

@@ -15,7 +15,7 @@ import sympy as sp
 
 from . import tensors as t
 
-__all__ = ["Parameter", "Quantity", "Law", "ModelSpec", "ModelBuilder", "SpecError"]
+__all__ = ["Parameter", "Quantity", "Law", "Definition", "Certificate", "ModelSpec", "ModelBuilder", "SpecError"]
 
 
 class SpecError(ValueError):
@@ -75,6 +75,40 @@ class Law:
 
 
 @dataclass(frozen=True)
+class Definition:
+    """A named intermediate quantity kept opaque for verification.
+
+    ``symbol`` carries the sign the definition guarantees (``nonnegative`` or
+    ``positive`` assumptions); ``symgran verify`` proves that claim from
+    ``expr``.  Code generation substitutes ``expr`` for ``symbol``.
+    """
+
+    name: str
+    symbol: sp.Symbol
+    expr: sp.Expr
+    sign: str
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """A model's claim D = sum(terms), each term >= 0, over named branches.
+
+    ``branches`` is a list of alternatives per non-smooth place: each
+    alternative is ``(label, substitutions)``; the verifier checks every
+    combination.  ``margins`` are substitutions applied in every branch so
+    that SymPy's assumptions can decide signs (for example
+    phi_s = phi_J/(1 + w) with w > 0 encodes 0 < phi_s < phi_J).
+    """
+
+    terms: tuple[tuple[str, sp.Expr], ...]
+    branches: tuple[tuple[tuple[str, dict], ...], ...]
+    margins: dict
+    compression: tuple[str, dict]
+    expansion: tuple[str, dict]
+
+
+@dataclass(frozen=True)
 class ModelSpec:
     """Everything the toolkit needs to derive and emit one model."""
 
@@ -93,6 +127,17 @@ class ModelSpec:
     laws: tuple[Law, ...]
     stress_is_derived: bool = True
     sources: tuple[str, ...] = field(default=())
+    definitions: tuple[Definition, ...] = field(default=())
+    certificate: Certificate | None = None
+    distortional_rate: tuple[sp.Expr, ...] = field(default=())
+
+    def expand(self, expr):
+        """Substitute every opaque definition (latest first), giving plain expressions."""
+        expr = sp.sympify(expr)
+        for d in reversed(self.definitions):
+            if expr.has(d.symbol):
+                expr = expr.xreplace({d.symbol: d.expr})
+        return expr
 
     @property
     def state_symbols(self):
@@ -147,6 +192,9 @@ class ModelBuilder:
         self._outputs: list[tuple[Quantity, sp.Expr]] = []
         self._laws: list[Law] = []
         self._stress_cache = None
+        self._definitions: list[Definition] = []
+        self._certificate = None
+        self._distortional: dict[str, sp.Expr] = {}
 
     # -- symbols ---------------------------------------------------------
     def state(self, name: str) -> sp.Symbol:
@@ -175,6 +223,30 @@ class ModelBuilder:
         self._parameters.append(Parameter(name, sym, float(default), unit, lower, upper, lower_open,
                                           upper_open, source, doc))
         return sym
+
+    def define(self, name, expr, sign="real", doc=""):
+        """An opaque named quantity; ``sign`` in {"real", "nonnegative", "positive"}.
+
+        The returned symbol stands for ``expr`` in everything built after it.
+        Its sign is an assumption for the symbolic checks, proved by them.
+        """
+        if sign not in ("real", "nonnegative", "positive"):
+            raise SpecError(f"definition {name!r}: sign must be real, nonnegative or positive, not {sign!r}")
+        if any(d.name == name for d in self._definitions):
+            raise SpecError(f"definition {name!r} given twice")
+        sym = sp.Symbol(name, **{sign: True})
+        self._definitions.append(Definition(name, sym, sp.sympify(expr), sign, doc))
+        return sym
+
+    def set_certificate(self, terms: dict, branches, margins, compression, expansion):
+        """The model's dissipation certificate (see :class:`Certificate`)."""
+        self._certificate = Certificate(tuple((k, sp.sympify(v)) for k, v in terms.items()),
+                                        tuple(tuple(alts) for alts in branches), dict(margins),
+                                        compression, expansion)
+
+    def set_distortional_rate(self, **rates):
+        """Mark the inelastic B-rate (for the unimodularity check); a subset of the inelastic rates."""
+        self._set_rates(self._distortional, rates, "distortional")
 
     # -- pieces ------------------------------------------------------------
     def set_density(self, rho):
@@ -267,7 +339,7 @@ class ModelBuilder:
         T = self.stress()
         skew = self._stress_cache[1] if self._stress_override is None else sp.zeros(3, 3)
         allowed = set(self.state_symbols_list()) | {q.symbol for q in self.inputs} | {
-            p.symbol for p in self._parameters}
+            p.symbol for p in self._parameters} | {d.symbol for d in self._definitions}
         elastic = tuple(self._elastic.get(n, sp.Integer(0)) for n in _STATE_NAMES)
         inelastic = tuple(self._inelastic.get(n, sp.Integer(0)) for n in _STATE_NAMES)
         for label, exprs in (("density", [self._density]), ("energy", [self._energy]),
@@ -284,6 +356,8 @@ class ModelBuilder:
             elastic_rate=elastic, inelastic_rate=inelastic, stress=T, stress_skew=skew,
             outputs=tuple(self._outputs), laws=tuple(self._laws),
             stress_is_derived=self._stress_override is None, sources=tuple(sources),
+            definitions=tuple(self._definitions), certificate=self._certificate,
+            distortional_rate=tuple(self._distortional.get(n, sp.Integer(0)) for n in _STATE_NAMES),
         )
 
     def state_symbols_list(self):

@@ -1,0 +1,216 @@
+"""Numerical checks through the generated code (what users actually run).
+
+* falsification of D >= 0 on >= 1e5 admissible samples over the whole domain,
+  with D = T·D − ρ∂Σ/∂x·f from separately generated pieces (stress, energy
+  rate), never from (29); each branch must be hit; a counterexample is
+  re-evaluated at 50 digits from the SymPy expressions;
+* d(det Be)/dt = 0 to round-off;
+* Jacobians against central finite differences at smooth points;
+* numpy and CasADi backends agree.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .result import FAIL, PASS, CheckResult
+
+__all__ = ["sample_domain", "check_falsification", "check_determinant_rate", "check_jacobians",
+           "check_backends", "B_matrices"]
+
+
+def B_matrices(X):
+    B = np.empty(X.shape[:-1] + (3, 3))
+    for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
+        B[..., i, j] = X[..., 1 + k]
+        B[..., j, i] = X[..., 1 + k]
+    return B
+
+
+def sample_domain(rng, n, phi_J):
+    """Admissible states and velocity gradients over the whole domain.
+
+    eps_v log-uniform up to 8 % (a quarter expanded, J_se up to 1.1); phi_s up
+    to phi_J (1 - 1e-9); Be_bar the unimodular part of a random SPD matrix
+    from nearly I to strongly distorted; |L| log-uniform over 10 decades (I from
+    ~0 to >> 1), a few exactly 0.
+    """
+    spread = 10 ** rng.uniform(-4, 0, size=(n, 1, 1))
+    A = np.eye(3) + spread * rng.normal(size=(n, 3, 3))
+    S = A @ np.transpose(A, (0, 2, 1)) + 1e-9 * np.eye(3)
+    S /= np.cbrt(np.linalg.det(S))[:, None, None]
+    eps = 10 ** rng.uniform(-7, np.log10(0.08), n)
+    expanded = rng.random(n) < 0.25
+    J = np.where(expanded, 1 + 0.1 * rng.random(n), 1 - eps)
+    phi = phi_J * np.where(rng.random(n) < 0.2, 1 - 10 ** rng.uniform(-9, -1, n), rng.uniform(0.05, 0.999, n))
+    X = np.column_stack([J, S[:, 0, 0], S[:, 1, 1], S[:, 2, 2], S[:, 0, 1], S[:, 0, 2], S[:, 1, 2], phi])
+    L = rng.normal(size=(n, 9)) * 10 ** rng.uniform(-4, 6, size=(n, 1))
+    L[rng.random(n) < 0.01] = 0.0
+    return X, L
+
+
+def _dissipation_from_pieces(numpy_module, X, L, P):
+    T6 = numpy_module.stress(X, P)
+    T = B_matrices(np.column_stack([np.zeros(len(X)), T6, np.zeros(len(X))]))
+    Lm = L.reshape(-1, 3, 3)
+    D = 0.5 * (Lm + np.transpose(Lm, (0, 2, 1)))
+    power = np.einsum("nij,nij->n", T, D)
+    rate = numpy_module.energetics(X, L, P)[:, 1]
+    return power - rate, np.abs(power) + np.abs(rate)
+
+
+def check_falsification(numpy_module, P, n=100_000, seed=0, high_precision=None) -> CheckResult:
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    names = numpy_module.PARAMETER_NAMES
+    phi_J = P[names.index("phi_J")]
+    X, L = sample_domain(rng, n, phi_J)
+    with np.errstate(all="ignore"):
+        D, scale = _dissipation_from_pieces(numpy_module, X, L, P)
+        out = numpy_module.outputs(X, L, P)
+    on = numpy_module.OUTPUT_NAMES
+    Gamma, phi_c = out[:, on.index("Gamma")], out[:, on.index("phi_c")]
+    branches = {
+        "Gamma > 0": Gamma > 0, "phi_s > phi_c": X[:, 7] > phi_c, "phi_s < phi_c": X[:, 7] < phi_c,
+        "compression": X[:, 0] < 1, "expansion": X[:, 0] > 1,
+        "Gamma > 0 and phi_s < phi_c, compressed": (Gamma > 0) & (X[:, 7] < phi_c) & (X[:, 0] < 1),
+    }
+    fractions = {k: float(np.mean(v)) for k, v in branches.items()}
+    data = {"samples": n, "branch_fractions": fractions}
+    if not np.all(np.isfinite(D)):
+        k = int(np.flatnonzero(~np.isfinite(D))[0])
+        return CheckResult("falsification D >= 0", "numerical", FAIL, where=f"non-finite D at x={X[k].tolist()}, "
+                           f"L={L[k].tolist()}", seconds=time.perf_counter() - t0, data=data)
+    rel = D / (scale + 1e-300)
+    k = int(np.argmin(rel))
+    worst = float(rel[k])
+    missing = [b for b, f in fractions.items() if f == 0]
+    if worst < -1e-9:
+        where = f"D = {D[k]:.6g} W/m^3 at x={X[k].tolist()}, L={L[k].tolist()}"
+        if high_precision is not None:
+            hp = high_precision(X[k], L[k], P)
+            data["high_precision_D"] = hp
+            if hp < 0:
+                where += f"; confirmed at 50 digits: D = {hp:.6g}"
+            else:
+                where += f"; NOT confirmed at 50 digits (D = {hp:.6g}): round-off"
+                return CheckResult("falsification D >= 0", "numerical", PASS, worst, where,
+                                   seconds=time.perf_counter() - t0, data=data)
+        return CheckResult("falsification D >= 0", "numerical", FAIL, worst, where, seconds=time.perf_counter() - t0,
+                           data=data)
+    if missing:
+        return CheckResult("falsification D >= 0", "numerical", FAIL, worst, f"branches never hit: {missing}",
+                           seconds=time.perf_counter() - t0, data=data)
+    detail = ", ".join(f"{k} {100 * v:.1f}%" for k, v in fractions.items())
+    return CheckResult("falsification D >= 0", "numerical", PASS, worst, "", f"{n} samples; worst D/(|T.D|+|rho "
+                       f"dSigma/dt|) = {worst:.2e}; branches: {detail}", time.perf_counter() - t0, data)
+
+
+def check_determinant_rate(numpy_module, P, n=20_000, seed=1) -> CheckResult:
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    X, L = sample_domain(rng, n, P[numpy_module.PARAMETER_NAMES.index("phi_J")])
+    with np.errstate(all="ignore"):
+        F = numpy_module.rhs(X, L, P)
+        el, inel = numpy_module.rate_parts(X, L, P)
+    B, Bd = B_matrices(X), B_matrices(F)
+    rate = np.linalg.det(B) * np.einsum("nii->n", np.linalg.solve(B, Bd))
+    # the elastic and inelastic parts cancel when Gamma is large: scale by their sizes
+    parts = np.max(np.abs(B_matrices(el)), axis=(1, 2)) + np.max(np.abs(B_matrices(inel)), axis=(1, 2))
+    scale = parts * np.linalg.cond(B) + 1e-300
+    rel = np.abs(rate) / scale
+    k = int(np.argmax(rel))
+    # A_p = B - 3/tr(B^-1) I is a difference of O(1) terms ~ |B'|: relative round-off eps/|B'|
+    status = PASS if rel[k] <= 1e-9 else FAIL
+    return CheckResult("det Be preserved", "numerical", status, float(rel[k]),
+                       "" if status == PASS else f"d(det B)/dt = {rate[k]:.3g} at x={X[k].tolist()}",
+                       f"{n} samples; |d(det B)/dt| / ((|dB_el/dt| + |dB_inel/dt|) cond B)",
+                       time.perf_counter() - t0)
+
+
+def _smooth_points(numpy_module, P, rng, n):
+    """Points with margins from every kink: compressed, yielding, phi_s away from phi_c."""
+    X, L = [], []
+    on = numpy_module.OUTPUT_NAMES
+    while len(X) < n:
+        A = np.eye(3) + 0.01 * rng.normal(size=(3, 3))
+        S = A @ A.T
+        S /= np.cbrt(np.linalg.det(S))
+        x = np.array([1 - rng.uniform(2e-3, 3e-2), S[0, 0], S[1, 1], S[2, 2], S[0, 1], S[0, 2], S[1, 2],
+                      rng.uniform(0.3, 0.62)])
+        l = rng.normal(size=9) * rng.uniform(0.1, 3)
+        if rng.random() < 0.5:
+            l[[0, 4, 8]] -= abs(rng.normal()) * 0.2  # compaction
+        out = numpy_module.outputs(x, l, P)
+        g = out[on.index("gamma_e")]
+        k_ = out[on.index("kappa")]
+        C = P[numpy_module.PARAMETER_NAMES.index("C")]
+        tr = l[0] + l[4] + l[8]
+        if (g > 1.05 * (1 - C) * k_ and abs(x[7] - out[on.index("phi_c")]) > 1e-3 and abs(tr) > 1e-3
+                and out[on.index("kappa")] > 1.05 * P[numpy_module.PARAMETER_NAMES.index("kappa_c")]):
+            X.append(x)
+            L.append(l)
+    return np.array(X), np.array(L)
+
+
+def check_jacobians(numpy_module, P, n=40, seed=2) -> CheckResult:
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    X, L = _smooth_points(numpy_module, P, rng, n)
+    worst, where = 0.0, ""
+    for x, l in zip(X, L):
+        f, jx, jl = numpy_module.rhs_jac(x, l, P)
+        T, jT = numpy_module.stress_jac(x, P)
+        for label, J, fun, z in (("df/dx", jx, lambda z: numpy_module.rhs(z, l, P), x),
+                                 ("df/dL", jl, lambda z: numpy_module.rhs(x, z, P), l),
+                                 ("dT/dx", jT, lambda z: numpy_module.stress(z, P), x)):
+            h = 1e-6 * np.maximum(np.abs(z), 1e-2)
+            fd = np.stack([(fun(z + h[j] * e) - fun(z - h[j] * e)) / (2 * h[j])
+                           for j, e in enumerate(np.eye(len(z)))], axis=-1)
+            err = np.max(np.abs(J - fd)) / (np.max(np.abs(J)) + 1e-300)
+            if err > worst:
+                worst, where = float(err), f"{label} at x={x.tolist()}, L={l.tolist()}"
+    status = PASS if worst <= 1e-5 else FAIL
+    return CheckResult("Jacobians vs finite differences", "numerical", status, worst, "" if status == PASS else where,
+                       f"{n} smooth points; max |J - FD| / max |J| (central, h = 1e-6 relative)",
+                       time.perf_counter() - t0)
+
+
+def check_backends(numpy_module, casadi_functions, P, n=200, seed=3) -> CheckResult:
+    """Normwise mixed tolerance ||a - b||_inf <= 1e-6 ||b||_inf per function and point.
+
+    The backends evaluate the same formulas in a different order (and the
+    Jacobians by different routes), so they differ by round-off amplified by
+    the conditioning of the formulas.  The worst is D_d in (28): A_p.I =
+    tr B - 9/tr B^-1 is second order in |B'| but computed from first-order
+    terms, so its relative error is ~ eps/|B'|; with |B'| down to 1e-4 in the
+    samples this reaches ~1e-8 (median 1e-14).  1e-6 covers that, while a
+    wrong term is an O(1) relative difference.
+    """
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    X, L = sample_domain(rng, n, P[numpy_module.PARAMETER_NAMES.index("phi_J")])
+    F = casadi_functions
+    worst, where = 0.0, ""
+    with np.errstate(all="ignore"):
+        for x, l in zip(X, L):
+            f, jx, jl = numpy_module.rhs_jac(x, l, P)
+            T, jT = numpy_module.stress_jac(x, P)
+            energetics = np.array([float(F[k](x, l, P)) for k in ("stress_power", "energy_rate", "dissipation")])
+            # D is a cancellation of T.D and rho dSigma/dt: compared in the block of all three
+            pairs = (("rhs", f, F["rhs"](x, l, P)), ("jac_x", jx, F["jac_x"](x, l, P)),
+                     ("jac_L", jl, F["jac_L"](x, l, P)), ("stress", T, F["stress"](x, P)),
+                     ("jac_stress_x", jT, F["jac_stress_x"](x, P)),
+                     ("energetics", numpy_module.energetics(x, l, P), energetics))
+            for label, a, b in pairs:
+                b = np.array(b).reshape(np.shape(a))
+                if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+                    return CheckResult("numpy and CasADi agree", "numerical", FAIL, np.inf,
+                                       f"{label} not finite at x={x.tolist()}", seconds=time.perf_counter() - t0)
+                err = np.max(np.abs(a - b)) / (np.max(np.abs(b)) + 1e-300)
+                if err > worst:
+                    worst, where = float(err), f"{label} at x={x.tolist()}"
+    status = PASS if worst <= 1e-6 else FAIL
+    return CheckResult("numpy and CasADi agree", "numerical", status, worst, "" if status == PASS else where,
+                       f"{n} samples; normwise mixed tolerance 1e-6 (see docstring)", time.perf_counter() - t0)

@@ -1,0 +1,55 @@
+"""``symgran verify``: run every check on one model and report."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..codegen.generate import check_models, default_derivations_dir, default_generated_dir
+from ..runtime.model import Model
+from ..symbolic.loader import load_model_spec
+from .numerical import check_backends, check_determinant_rate, check_falsification, check_jacobians
+from .precise import HighPrecisionDissipation
+from .result import FAIL, NOT_PROVED, PASS, CheckResult
+from .symbolic import check_dissipation_certificate, check_hyperelastic_reduction, check_lemmas, check_unimodularity
+
+__all__ = ["verify", "format_report"]
+
+
+def verify(model="granular", derivations=None, generated=None, samples=100_000, seed=0):
+    derivations = Path(derivations) if derivations else default_derivations_dir()
+    generated = Path(generated) if generated else default_generated_dir()
+    spec = load_model_spec(derivations / f"{model}.py")
+    results = []
+    t0 = time.perf_counter()
+    stale = check_models(derivations, generated, [model])
+    results.append(CheckResult("generated code matches derivation", "consistency", FAIL if stale else PASS,
+                               where="; ".join(stale), seconds=time.perf_counter() - t0))
+    results.append(check_lemmas())
+    results.append(check_unimodularity(spec))
+    results.append(check_hyperelastic_reduction(spec))
+    results.append(check_dissipation_certificate(spec))
+    m = Model(model, directory=None if generated == default_generated_dir() else generated)
+    P = np.array(m.numpy.PARAMETER_DEFAULTS)
+    results.append(check_falsification(m.numpy, P, n=samples, seed=seed,
+                                       high_precision=HighPrecisionDissipation(spec)))
+    results.append(check_determinant_rate(m.numpy, P, seed=seed + 1))
+    results.append(check_jacobians(m.numpy, P, seed=seed + 2))
+    results.append(check_backends(m.numpy, m.casadi_functions(), P, seed=seed + 3))
+    return results
+
+
+def format_report(model, results) -> str:
+    rows = [f"symgran verify {model}", f"{'check':36s} {'kind':12s} {'status':11s} {'worst':>11s} {'seconds':>8s}"]
+    for r in results:
+        worst = "" if r.worst is None else f"{r.worst:.3g}"
+        rows.append(f"{r.name:36s} {r.kind:12s} {r.status:11s} {worst:>11s} {r.seconds:8.2f}")
+        if r.where:
+            rows.append(f"    where: {r.where}")
+        if r.detail:
+            rows.append(f"    {r.detail}")
+    bad = [r for r in results if r.status in (FAIL, NOT_PROVED)]
+    rows.append("all checks pass" if not bad else f"{len(bad)} check(s) failed or not proved: "
+                + ", ".join(r.name for r in bad))
+    return "\n".join(rows)
