@@ -1,0 +1,183 @@
+"""symgran verify: the real models, and broken models each caught by the check that should catch it."""
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+import sympy as sp
+
+from symgran.codegen.generate import default_derivations_dir, default_generated_dir, write_models
+from symgran.verify import FAIL, NOT_PROVED, PASS, verify
+from symgran.verify.lemmas import LEMMAS, Lemma, prove, spd_lemmas
+from symgran.verify.signs import nonnegative
+from symgran.verify.symbolic import B_of
+
+
+def by_name(results):
+    return {r.name: r for r in results}
+
+
+@pytest.fixture(scope="module")
+def granular_results():
+    return by_name(verify("granular"))
+
+
+@pytest.fixture(scope="module")
+def printed_results():
+    return by_name(verify("granular_as_printed", samples=50_000))
+
+
+def test_every_check_passes_for_granular(granular_results):
+    for name, r in granular_results.items():
+        assert r.status == PASS, (name, r.where)
+        assert r.seconds > 0
+
+
+def test_certificate_covers_every_branch_and_uses_the_lemma(granular_results):
+    r = granular_results["dissipation certificate"]
+    assert len(r.data["branches"]) == 8
+    assert "tr B tr B^-1 >= 9" in r.data["lemmas"]
+
+
+def test_falsification_hits_every_branch(granular_results):
+    r = granular_results["falsification D >= 0"]
+    assert r.data["samples"] >= 100_000
+    assert all(f > 0.01 for f in r.data["branch_fractions"].values())
+
+
+def test_printed_model_fails_dissipation_with_a_confirmed_counterexample(printed_results):
+    assert printed_results["dissipation certificate"].status == FAIL
+    assert "not identically 0" in printed_results["dissipation certificate"].where
+    fals = printed_results["falsification D >= 0"]
+    assert fals.status == FAIL
+    assert "confirmed at 50 digits" in fals.where
+    assert fals.data["high_precision_D"] < 0
+    # the rest of the printed model is sound
+    for name in ("unimodularity", "hyperelastic reduction", "det Be preserved", "numpy and CasADi agree"):
+        assert printed_results[name].status == PASS
+
+
+def broken_model(tmp_path, old, new):
+    """A copy of granular.py with one edit, generated into tmp_path; returns (derivations, generated)."""
+    src = tmp_path / "derivations"
+    src.mkdir()
+    text = (default_derivations_dir() / "granular.py").read_text()
+    assert old in text, old
+    (src / "granular.py").write_text(text.replace(old, new))
+    out = tmp_path / "generated"
+    write_models(src, out, ["granular"])
+    return src, out
+
+
+BROKEN = {
+    "A_p without 3/tr(Be^-1)": (
+        "    A_p = B - 3 / t.trace(B_inv) * I3", "    A_p = B - I3", "unimodularity"),
+    "flipped a3 term of (28)": (
+        '+ Gamma * (P["a3"] + P["a4"] * compaction) * eps_v * guards.macaulay(phi_c - phi_s)\n    )',
+        '- Gamma * (P["a3"] + P["a4"] * compaction) * eps_v * guards.macaulay(phi_c - phi_s)\n    )',
+        "dissipation certificate"),
+    "T' typed with phi_s/(1 - eps_v)": (
+        "    T = m.stress()\n",
+        "    T = m.stress()\n"
+        "    T = (-(phi_s * P['G_s'] * k_s * eps_v / (1 - eps_v)) * I3\n"
+        "         + phi_s / (1 - eps_v) * P['G_s'] * t.dev(B))\n"
+        "    m.override_stress(T)\n",
+        "hyperelastic reduction"),
+}
+
+
+@pytest.mark.parametrize("case", list(BROKEN))
+def test_broken_model_is_caught_by_name(tmp_path, case):
+    old, new, check = BROKEN[case]
+    src, out = broken_model(tmp_path, old, new)
+    results = by_name(verify("granular", derivations=src, generated=out, samples=20_000))
+    assert results[check].status == FAIL, (check, results[check])
+    assert results["generated code matches derivation"].status == PASS
+
+
+def test_typed_stress_fails_in_the_expanded_branch_only(tmp_path):
+    old, new, _ = BROKEN["T' typed with phi_s/(1 - eps_v)"]
+    src, out = broken_model(tmp_path, old, new)
+    from symgran.symbolic.loader import load_model_spec
+    from symgran.verify.symbolic import check_hyperelastic_reduction
+    r = check_hyperelastic_reduction(load_model_spec(src / "granular.py"))
+    assert "expansion" in r.where and "compression" not in r.where
+
+
+def test_flipped_a3_is_also_found_numerically(tmp_path):
+    old, new, _ = BROKEN["flipped a3 term of (28)"]
+    src, out = broken_model(tmp_path, old, new)
+    results = by_name(verify("granular", derivations=src, generated=out, samples=50_000))
+    assert results["falsification D >= 0"].status == FAIL
+    assert "confirmed at 50 digits" in results["falsification D >= 0"].where
+
+
+def test_hand_edited_wrong_derivative_fails_the_jacobian_check(tmp_path):
+    out = tmp_path / "generated"
+    shutil.copytree(default_generated_dir(), out)
+    target = out / "granular_numpy.py"
+    text = target.read_text()
+    old = "def rhs_jac(x, L, p):"
+    assert old in text
+    text = text.replace(old, "def _rhs_jac_as_generated(x, L, p):")
+    text += ("\n\ndef rhs_jac(x, L, p):\n"
+             "    f, jx, jl = _rhs_jac_as_generated(x, L, p)\n"
+             "    jx = numpy.array(jx)\n"
+             "    jx[..., 7, 7] *= 1.01  # a wrong derivative d(phi_s rate)/d(phi_s)\n"
+             "    return f, jx, jl\n")
+    target.write_text(text)
+    results = by_name(verify("granular", generated=out, samples=20_000))
+    assert results["Jacobians vs finite differences"].status == FAIL
+    assert "df/dx" in results["Jacobians vs finite differences"].where
+    assert results["generated code matches derivation"].status == FAIL
+
+
+def test_lemmas_are_proved_and_a_false_lemma_is_not():
+    assert all(prove(lem) for lem in LEMMAS)
+    lam = sp.symbols("lambda1:4", positive=True)
+    I1, I2, I3 = sp.symbols("I1 I2 I3")
+    false = Lemma("false", "I1 I2 >= 10 I3", I1 * I2 - 10 * I3, lam[0] * (lam[1] - lam[2]) ** 2, False)
+    assert not prove(false)
+
+
+def test_sign_procedure_uses_lemmas_and_refuses_what_it_cannot_prove():
+    b = sp.symbols("b11 b22 b33 b12 b13 b23", real=True)
+    from symgran.symbolic import tensors as t
+    B = t.symmetric_from_components(b)
+    lemmas = spd_lemmas(B)
+    Binv = t.inverse_via_adjugate(B)
+    ApI = t.trace(B) - 9 / t.trace(Binv)                   # (16)
+    G = sp.Symbol("G", positive=True)
+    r = nonnegative(G * ApI, lemmas)
+    assert r.proved and "tr B tr B^-1 >= 9" in r.used
+    assert not nonnegative(-G * ApI, lemmas).proved
+    assert not nonnegative(b[0] - b[1], lemmas).proved     # an indefinite factor is named, not passed
+    assert nonnegative(b[0] - b[1], lemmas).unproved is not None
+
+
+def test_cli_exit_codes_and_json():
+    ok = subprocess.run([sys.executable, "-m", "symgran", "verify", "--json", "--samples", "20000"],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    data = json.loads(ok.stdout)
+    assert {c["status"] for c in data["checks"]} == {PASS}
+    assert all("seconds" in c for c in data["checks"])
+    bad = subprocess.run([sys.executable, "-m", "symgran", "verify", "granular_as_printed", "--samples", "20000"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 1
+    assert "dissipation certificate" in bad.stdout and "fail" in bad.stdout
+
+
+def test_a_model_without_certificate_is_not_proved(tmp_path):
+    from symgran.symbolic import ModelBuilder
+    from symgran.verify.symbolic import check_dissipation_certificate
+    m = ModelBuilder("plain")
+    J, phi = m.state("J_se"), m.state("phi_s")
+    G = m.parameter("G", 1.0, "Pa", lower=0.0, positive=True)
+    m.set_density(phi / J)
+    m.set_energy(G * (sp.trace(m.Be) - 3))
+    m.set_elastic_rates(J_se=J * (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]))
+    r = check_dissipation_certificate(m.build())
+    assert r.status == NOT_PROVED
+    assert B_of(m.build()).shape == (3, 3)
