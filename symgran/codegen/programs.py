@@ -5,6 +5,7 @@ argument may also be unbatched):
 
     rhs(x, L, p)          -> f (..., 8)
     rate_parts(x, L, p)   -> elastic rate (..., 8), inelastic rate (..., 8); f is their sum
+    inelastic_jac(x, L, p)-> inelastic rate, its d/dx (..., 8, 8) and d/dL (..., 8, 9)
     rhs_jac(x, L, p)      -> f (..., 8), df/dx (..., 8, 8), df/dL (..., 8, 9)
     stress(x, p)          -> T (..., 6)  [T11 T22 T33 T12 T13 T23]
     stress_jac(x, p)      -> T (..., 6), dT/dx (..., 6, 8)
@@ -27,6 +28,7 @@ __all__ = ["ProgramSet", "build_programs"]
 class ProgramSet:
     rhs: Program
     rate_parts: Program
+    inelastic_jac: Program
     rhs_jac: Program
     stress: Program
     stress_jac: Program
@@ -42,6 +44,8 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     E = d.spec.expand
     rate_parts = program_from({"elastic": ((8,), [E(e) for e in d.spec.elastic_rate]),
                                "inelastic": ((8,), [E(e) for e in d.spec.inelastic_rate])})
+    inelastic = program_from({"inelastic": ((8,), [E(e) for e in d.spec.inelastic_rate])})
+    inelastic_jac = with_jacobians(inelastic, [("inelastic", x, "jac_x"), ("inelastic", L, "jac_L")])
     rhs_jac = with_jacobians(rhs, [("f", x, "jac_x"), ("f", L, "jac_L")])
     stress = program_from({"T": ((6,), list(d.stress))})
     stress_jac = with_jacobians(stress, [("T", x, "jac_T_x")])
@@ -49,4 +53,4 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     energy = program_from({"energy": ((), [d.energy])})
     outputs = program_from({"outputs": ((len(d.spec.outputs),), [E(e) for _, e in d.spec.outputs])})
     laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
-    return ProgramSet(rhs, rate_parts, rhs_jac, stress, stress_jac, energetics, energy, outputs, laws)
+    return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, stress, stress_jac, energetics, energy, outputs, laws)

@@ -1,0 +1,202 @@
+"""Strongly objective implicit material-point update, batch-first.
+
+For a step of size h with a velocity gradient L held constant over it:
+
+1. **Elastic predictor, exact.** With Γ = 0 and φ̇s = 0 the rates (6), (9) are
+   J̇se = J_se tr L and Ḃe = L′Be + BeL′ᵀ, solved exactly by
+   J_se,pred = J_se,n exp(h tr L) and Be,pred = F̄ Be,n F̄ᵀ with F̄ = exp(hL′),
+   the unimodular part of exp(hL).  A rigid rotation is therefore applied
+   exactly: L = W gives Be,n+1 = R Be,n Rᵀ, R = exp(hW).
+2. **Inelastic corrector, backward Euler.** x = x_pred + h f_inel(x, L),
+   solved by Newton with the generated Jacobian ∂f_inel/∂x (the residual
+   Jacobian is I − h ∂f_inel/∂x).  f_inel is isotropic, so the corrector
+   commutes with rotations and the update is strongly objective.
+3. **Projection.** Be ← Be / det(Be)^(1/3): the inelastic rate is tangent to
+   det Be = 1 (verified symbolically), so the discrete step leaves only an
+   O(h²) defect, which the projection removes exactly.
+
+This is the operator split of the Hollenstein–Jabareen–Rubin integrators the
+paper cites (exact elastic kinematics, implicit inelastic relaxation); it is
+first order in h (the split and backward Euler), as a test measures.
+
+Consistent tangents: by the implicit function theorem on the corrector,
+(I − h ∂f_inel/∂x) dy = dx_pred + h ∂f_inel/∂L dL, then the projection's
+derivative; dx_pred/dL uses the Fréchet derivative of the matrix exponential
+(block-matrix formula, batched).  ∂T/∂L = ∂T/∂x · ∂x_{n+1}/∂L.
+
+Runtime only: imports numpy, scipy and a generated module, never SymPy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = ["StepResult", "material_point_update", "newton", "MAX_NEWTON_ITERATIONS"]
+
+MAX_NEWTON_ITERATIONS = 30
+_SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
+@dataclass
+class StepResult:
+    """One step for a batch of N points; nothing is raised for a failed point."""
+
+    x: np.ndarray            # (N, 8) state at the end of the step
+    stress: np.ndarray       # (N, 6)
+    dx_dL: np.ndarray        # (N, 8, 9) consistent tangent of the state
+    dT_dL: np.ndarray        # (N, 6, 9) consistent tangent of the stress
+    converged: np.ndarray    # (N,) bool
+    iterations: np.ndarray   # (N,) Newton iterations
+    residual: np.ndarray     # (N,) final scaled residual
+    message: str
+    njev: int = 0            # generated Jacobian evaluations (batched calls)
+    nfev: int = 0
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.converged))
+
+
+def _to_matrix(c):
+    B = np.empty(c.shape[:-1] + (3, 3))
+    for k, (i, j) in enumerate(_SYM):
+        B[..., i, j] = c[..., k]
+        B[..., j, i] = c[..., k]
+    return B
+
+
+def _components(B):
+    return np.stack([B[..., i, j] for i, j in _SYM], axis=-1)
+
+
+def newton(residual_and_jacobian, y0, scale, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS):
+    """Batched Newton: returns (converged, iterations, y, scaled residual), never raises.
+
+    ``residual_and_jacobian(y, active)`` returns R (n, m) and dR/dy (n, m, m)
+    for the rows ``active``; convergence is ||R / scale||_inf <= tol per point.
+    """
+    y = y0.copy()
+    n = y.shape[0]
+    converged = np.zeros(n, dtype=bool)
+    iterations = np.zeros(n, dtype=int)
+    res = np.full(n, np.inf)
+    calls = 0
+    for it in range(max_iterations + 1):
+        active = np.flatnonzero(~converged)
+        if active.size == 0:
+            break
+        R, J = residual_and_jacobian(y[active], active)
+        calls += 1
+        r = np.max(np.abs(R) / scale[active], axis=1)
+        res[active] = r
+        done = np.isfinite(r) & (r <= tol)
+        converged[active[done]] = True
+        step = ~done & np.isfinite(r)
+        if it == max_iterations or not np.any(step):
+            break
+        idx = active[step]
+        try:
+            dy = np.linalg.solve(J[step], -R[step][..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            break
+        y[idx] += dy
+        iterations[idx] += 1
+    return converged, iterations, y, res, calls
+
+
+def _expm_and_frechet(A, directions):
+    """exp(A) (n,3,3) and its Fréchet derivatives along directions (k,3,3) -> (n,k,3,3)."""
+    n, k = A.shape[0], directions.shape[0]
+    big = np.zeros((n, k, 6, 6))
+    big[:, :, :3, :3] = A[:, None]
+    big[:, :, 3:, 3:] = A[:, None]
+    big[:, :, :3, 3:] = directions[None]
+    E = expm(big.reshape(n * k, 6, 6)).reshape(n, k, 6, 6)
+    return E[:, 0, :3, :3], E[:, :, :3, 3:]
+
+
+def _predictor(x, L, h):
+    """Exact elastic step and its derivative with respect to L (row-major)."""
+    n = x.shape[0]
+    Lm = L.reshape(n, 3, 3)
+    trL = np.trace(Lm, axis1=1, axis2=2)
+    Lp = Lm - trL[:, None, None] / 3 * np.eye(3)
+    basis = np.eye(9).reshape(9, 3, 3)
+    dev_basis = basis - np.trace(basis, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+    F, dF = _expm_and_frechet(h * Lp, h * dev_basis)           # F̄ = exp(hL'), dF̄/dL_k
+    B = _to_matrix(x[:, 1:7])
+    FB = F @ B
+    Bp = FB @ np.transpose(F, (0, 2, 1))
+    dB = dF @ (B @ np.transpose(F, (0, 2, 1)))[:, None] + (FB[:, None] @ np.transpose(dF, (0, 1, 3, 2)))
+    xp = x.copy()
+    xp[:, 0] = x[:, 0] * np.exp(h * trL)
+    xp[:, 1:7] = _components(Bp)
+    dxp = np.zeros((n, 8, 9))
+    dxp[:, 0, [0, 4, 8]] = (xp[:, 0] * h)[:, None]
+    dxp[:, 1:7, :] = np.transpose(_components(dB), (0, 2, 1))
+    return xp, dxp
+
+
+def _project(x):
+    """Be / det(Be)^(1/3), and the derivative of the projected state (n, 8, 8)."""
+    n = x.shape[0]
+    ok = np.all(np.isfinite(x), axis=1)
+    B = _to_matrix(np.where(ok[:, None], x, 0.0)[:, 1:7]) + (~ok)[:, None, None] * np.eye(3)
+    det = np.linalg.det(B)
+    ok &= det > 0
+    B[~ok] = np.eye(3)   # a diverged point: keep it NaN below, but never raise
+    det[~ok] = 1.0
+    s = np.cbrt(det)
+    y = x.copy()
+    y[:, 1:7] = x[:, 1:7] / s[:, None]
+    y[~ok] = np.nan
+    J = np.tile(np.eye(8), (n, 1, 1))
+    Binv = np.linalg.inv(B)
+    # d(b/s) = db/s - b/(3 s) tr(B^-1 dB); tr(B^-1 dB) over the 6 components (off-diagonals twice)
+    g = np.stack([Binv[:, i, j] * (1 if i == j else 2) for i, j in _SYM], axis=-1)   # (n, 6)
+    J[:, 1:7, 1:7] = (np.eye(6)[None] - x[:, 1:7, None] * g[:, None, :] / 3) / s[:, None, None]
+    return y, J
+
+
+def material_point_update(numpy_module, x_n, L, h, p, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS,
+                          tangent=True) -> StepResult:
+    """One implicit step for a batch: x_n (N, 8) or (8,), L (N, 9) or (9,), h > 0, p (n_p,)."""
+    x_n = np.atleast_2d(np.asarray(x_n, dtype=float))
+    L = np.broadcast_to(np.atleast_2d(np.asarray(L, dtype=float)), (x_n.shape[0], 9)).copy()
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"step size h = {h!r} must be finite and > 0")
+    xp, dxp = _predictor(x_n, L, h)
+    scale = np.abs(xp) + 1e-8
+    counters = {"nfev": 0}
+
+    def residual_and_jacobian(y, rows):
+        f, J, _ = numpy_module.inelastic_jac(y, L[rows], p)
+        counters["nfev"] += 1
+        R = y - xp[rows] - h * f
+        return R, np.eye(8)[None] - h * J
+
+    with np.errstate(all="ignore"):
+        converged, iterations, y, res, njev = newton(residual_and_jacobian, xp, scale, tol, max_iterations)
+        x_new, dproj = _project(y)
+        T, dT_dx = numpy_module.stress_jac(x_new, p)
+    n = x_n.shape[0]
+    dx_dL = np.full((n, 8, 9), np.nan)
+    if tangent:
+        with np.errstate(all="ignore"):
+            f, Jx, JL = numpy_module.inelastic_jac(y, L, p)
+            A = np.eye(8)[None] - h * Jx
+            rhs = dxp + h * JL
+            dy = np.linalg.solve(A, rhs)
+            dx_dL = dproj @ dy
+    dT_dL = dT_dx @ dx_dL
+    bad = ~converged | ~np.all(np.isfinite(x_new), axis=1)
+    converged = converged & ~bad
+    if np.all(converged):
+        message = "converged"
+    else:
+        k = int(np.flatnonzero(~converged)[0])
+        message = (f"{int((~converged).sum())} of {n} points did not converge in {max_iterations} Newton "
+                   f"iterations; first: index {k}, scaled residual {res[k]:.3g}, state {x_n[k].tolist()}")
+    return StepResult(x_new, T, dx_dL, dT_dL, converged, iterations, res, message, njev, counters["nfev"])
