@@ -72,6 +72,20 @@ def _verify(args) -> int:
     return 1 if any(r.status in (FAIL, NOT_PROVED) for r in results) else 0
 
 
+def _paper(args) -> int:
+    from .examples.paper import FIGURES, run_figure
+    figs = list(FIGURES) if args.figure == "all" else [args.figure]
+    for fig in figs:
+        try:
+            _, written = run_figure(fig, args.out, args.model, plots=not args.no_plots)
+        except ValueError as exc:
+            print(f"symgran paper: error: {exc}", file=sys.stderr)
+            return 2
+        for path in written:
+            print(f"wrote {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="symgran", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -92,5 +106,11 @@ def main(argv=None) -> int:
     v.add_argument("--generated", help="folder of generated code (default: the project's generated/)")
     v.add_argument("--samples", type=int, default=100_000, help="falsification samples (default 100000)")
     v.set_defaults(func=_verify)
+    pp = sub.add_parser("paper", help="the paper's examples (Figs. 1-4 so far): CSV and PNG")
+    pp.add_argument("figure", help="fig1, fig2, fig3, fig4 or all")
+    pp.add_argument("--out", default="out", help="output folder (default: out)")
+    pp.add_argument("--model", default="granular")
+    pp.add_argument("--no-plots", action="store_true")
+    pp.set_defaults(func=_paper)
     args = parser.parse_args(argv)
     return args.func(args)

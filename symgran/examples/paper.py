@@ -1,0 +1,132 @@
+"""The paper's Section 5 examples that are strain-rate controlled: Figs. 1-4.
+
+Open choices of the paper are parameters here, with these defaults (README):
+Fig. 1 a1 in {0.002, 0.02, 0.2}, normalised time T in seconds; Fig. 2
+b_c in {0.1, 0.2, 0.3}; Figs. 3 and 4 phases of 10 s (about 7.6 strain units at
+gamma_dot0, long enough for steady state), Fig. 4 ramp gamma_dot0 dt = 0.5.
+Figs. 5 and 6 need mixed stress control and the block coupling (not yet).
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..calibrate import TABLE5, simple_shear_L, table5_state
+from ..drivers import StrainStep, constant, ramp, run_strain_path
+from ..runtime.model import Model
+
+__all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "FIGURES", "run_figure"]
+
+GAMMA_DOT0 = TABLE5["gamma_dot0"]
+
+
+def fig1(model: Model, a1_values=(0.002, 0.02, 0.2), samples=2000):
+    """Pure dilatation (59)-(61): J = 1 + 0.1 (cos(pi T) - 1), 0 <= T <= 2, L = (J'/J)/3 I."""
+    x0 = np.array([1.0, 1, 1, 1, 0, 0, 0, 0.60])
+
+    def L_of(t):
+        J = 1 + 0.1 * (ca.cos(ca.pi * t) - 1)
+        rate = -0.1 * ca.pi * ca.sin(ca.pi * t) / J / 3
+        return [rate, 0, 0, 0, rate, 0, 0, 0, rate]
+
+    steps = [StrainStep(1.0, L_of, "compression"), StrainStep(1.0, L_of, "expansion")]
+    return {a1: run_strain_path(model, x0, steps, model.parameters(a1=a1), samples=samples) for a1 in a1_values}
+
+
+def fig2(model: Model, b_c_values=(0.1, 0.2, 0.3), I=None):
+    """phi_c(I) of (26) for several b_c, from the generated law."""
+    I = np.logspace(-8, 1, 400) if I is None else np.asarray(I)
+    out = {}
+    for b in b_c_values:
+        out[b] = (I, np.asarray(model.law("phi_c_of_I", I, p=model.parameters(b_c=b))))
+    return out
+
+
+def fig3(model: Model, phase=10.0, samples=4000):
+    """Constant-volume jump test L = -g0 -> 0 -> g0 -> g0/2 -> g0, from the mirrored Table 5 state."""
+    g0 = GAMMA_DOT0
+    rates = [("-g0", -g0), ("0", 0.0), ("+g0", g0), ("g0/2", g0 / 2), ("g0 again", g0)]
+    steps = [StrainStep(phase, constant(simple_shear_L(r)), label) for label, r in rates]
+    return {"jump": run_strain_path(model, table5_state(mirror=True), steps, samples=samples)}
+
+
+def fig4(model: Model, phase=10.0, ramp_strain=0.5, samples=4000):
+    """-g0 -> 0 -> linear ramp to g0 over g0 dt = ramp_strain -> g0."""
+    g0 = GAMMA_DOT0
+    dt = ramp_strain / g0
+    steps = [StrainStep(phase, constant(simple_shear_L(-g0)), "-g0"),
+             StrainStep(phase, constant(np.zeros(9)), "0"),
+             StrainStep(dt, ramp(np.zeros(9), simple_shear_L(g0), 2 * phase, dt), "ramp"),
+             StrainStep(phase, constant(simple_shear_L(g0)), "+g0")]
+    return {"ramp": run_strain_path(model, table5_state(mirror=True), steps, samples=samples)}
+
+
+def _write_trajectories(path, curves, curve_name):
+    for k, (name, traj) in enumerate(curves.items()):
+        traj.write_csv(path, curve=name, curve_name=curve_name, mode="w" if k == 0 else "a", header=k == 0)
+
+
+def _plot(fig, curves, png, G_s):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    f, axes = plt.subplots(1, 2, figsize=(10, 4))
+    if fig == "fig1":
+        for a1, tr in curves.items():
+            axes[0].plot(tr.J, tr.columns["p"] / G_s, label=f"a1 = {a1}")
+            axes[1].plot(tr.J, tr.x[:, 7], label=f"a1 = {a1}")
+        axes[0].set(xlabel="J", ylabel="p / G_s")
+        axes[1].set(xlabel="J", ylabel="phi_s")
+    elif fig == "fig2":
+        for b, (I, phic) in curves.items():
+            axes[0].semilogx(I, phic, label=f"b_c = {b}")
+        axes[0].set(xlabel="I", ylabel="phi_c")
+        axes[1].axis("off")
+    else:
+        tr = next(iter(curves.values()))
+        strain = GAMMA_DOT0 * tr.t
+        axes[0].plot(strain, tr.columns["T12"] / tr.columns["p"][0], label="T12 / p0")
+        axes[0].plot(strain, tr.columns["p"] / tr.columns["p"][0], label="p / p0")
+        axes[0].set(xlabel="gamma_dot0 t")
+        axes[1].plot(strain, tr.x[:, 7], label="phi_s")
+        axes[1].plot(strain, tr.columns["phi_c"], "--", label="phi_c")
+        axes[1].set(xlabel="gamma_dot0 t", ylim=(0.58, 0.645))
+    for ax in axes:
+        if ax.has_data():
+            ax.legend()
+    f.suptitle(fig)
+    f.tight_layout()
+    f.savefig(png, dpi=110)
+    plt.close(f)
+
+
+FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"), "fig4": (fig4, "curve")}
+
+
+def run_figure(fig, out_dir, model_name="granular", plots=True):
+    if fig not in FIGURES:
+        raise ValueError(f"{fig}: not available; available: {', '.join(FIGURES)} (fig5, fig6 need mixed control "
+                         "and the block coupling, not yet implemented)")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model = Model(model_name)
+    fn, curve_name = FIGURES[fig]
+    curves = fn(model)
+    csv_path = out_dir / f"{fig}.csv"
+    if fig == "fig2":
+        with open(csv_path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["b_c", "I", "phi_c"])
+            for b, (I, phic) in curves.items():
+                w.writerows([b, repr(float(i)), repr(float(v))] for i, v in zip(I, phic))
+    else:
+        _write_trajectories(csv_path, curves, curve_name)
+    written = [csv_path]
+    if plots:
+        png = out_dir / f"{fig}.png"
+        _plot(fig, curves, png, model.defaults["G_s"])
+        written.append(png)
+    return curves, written

@@ -1,0 +1,129 @@
+"""The paper's strain-controlled examples (Figs. 1-4): the features it describes, in numbers."""
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from symgran.drivers import CSV_COLUMNS, PathError, StrainStep, constant, run_strain_path
+from symgran.examples.paper import GAMMA_DOT0, fig1, fig2, fig3, fig4
+from tests.conftest import simple_shear_L, table5_state
+
+
+@pytest.fixture(scope="module")
+def f1(model):
+    return fig1(model, samples=800)
+
+
+@pytest.fixture(scope="module")
+def f3(model):
+    return fig3(model, samples=3000)["jump"]
+
+
+@pytest.fixture(scope="module")
+def f4(model):
+    return fig4(model, samples=3000)["ramp"]
+
+
+def test_fig1_p_zero_on_expansion_phi_rises_then_constant(f1):
+    for a1, tr in f1.items():
+        comp, exp = tr.step_index <= 0, tr.step_index == 1
+        assert np.all(np.diff(tr.x[comp, 7]) >= -1e-12), a1
+        assert tr.x[comp, 7][-1] > 0.6
+        np.testing.assert_allclose(tr.x[exp, 7], tr.x[exp, 7][0], rtol=1e-9)
+        expanded = exp & (tr.x[:, 0] > 1)
+        assert np.any(expanded) and np.all(tr.columns["p"][expanded] == 0.0)
+
+
+def test_fig1_smaller_a1_compacts_faster_to_a_lower_peak_pressure(f1):
+    peaks = {a1: tr.columns["p"].max() for a1, tr in f1.items()}
+    phis = {a1: tr.x[:, 7].max() for a1, tr in f1.items()}
+    assert peaks[0.002] < peaks[0.02] < peaks[0.2]
+    assert phis[0.002] > phis[0.02] > phis[0.2]
+    assert phis[0.002] < 0.64
+
+
+def test_fig2_phi_c_starts_at_phi_J_and_decreases(model):
+    for b, (I, phic) in fig2(model).items():
+        assert np.all(phic < 0.64) and np.all(np.diff(phic) < 0)
+    I = np.logspace(-6, 2, 50)
+    _, low = fig2(model, b_c_values=(0.1,), I=I)[0.1]
+    _, high = fig2(model, b_c_values=(0.3,), I=I)[0.3]
+    # (26) with a_c fixed: I**b_c < 1 falls with b_c for I < 1, so phi_c rises; the curves cross at I = 1
+    assert np.all(high[I < 0.99] > low[I < 0.99]) and np.all(high[I > 1.01] < low[I > 1.01])
+    assert float(model.law("phi_c_of_I", 0.0)) == pytest.approx(0.64, rel=1e-15)
+
+
+def test_fig3_phi_constant_while_L_zero_and_tracks_phi_c(f3):
+    hold = f3.step_index == 1
+    np.testing.assert_allclose(f3.x[hold, 7], f3.x[hold, 7][0], rtol=0, atol=1e-10)
+    assert np.all(f3.columns["phi_c"][hold][1:] == pytest.approx(0.64, rel=1e-14))
+    for phase in (3, 4):   # g0/2, then g0 again: phi_s reaches the new phi_c
+        end = np.flatnonzero(f3.step_index == phase)[-1]
+        assert abs(f3.x[end, 7] - f3.columns["phi_c"][end]) < 2e-5
+    half = np.flatnonzero(f3.step_index == 3)[-1]
+    assert f3.x[half, 7] > 0.601                      # phi_c(g0/2) > phi_c(g0)
+    assert f3.x[-1, 7] == pytest.approx(0.6, abs=2e-5)
+
+
+def test_fig4_pressure_drop_and_recovery(f4):
+    p0 = f4.columns["p"][0]
+    ramp_start = f4.t[np.flatnonzero(f4.step_index == 2)[0]]
+    after = f4.t >= ramp_start
+    k = np.flatnonzero(after)[np.argmin(f4.columns["p"][after])]
+    assert 0.18 <= f4.columns["p"][k] / p0 <= 0.25
+    assert GAMMA_DOT0 * (f4.t[k] - ramp_start) <= 0.5
+    assert abs(f4.columns["p"][-1] / p0 - 1) < 0.01
+
+
+@pytest.mark.parametrize("fixture", ["f3", "f4"])
+def test_checks_along_every_run(request, fixture):
+    worst = request.getfixturevalue(fixture).worst()
+    assert worst["min_dissipation"] >= -1e-9
+    assert worst["max_abs_det_B_minus_1"] < 1e-8
+    assert worst["mass_balance_rel_drift"] < 1e-10
+
+
+def test_csv_has_the_normative_columns(tmp_path, f3):
+    path = tmp_path / "f.csv"
+    f3.write_csv(path, curve="jump")
+    with open(path) as fh:
+        header = next(csv.reader(fh))
+    assert header == ["curve"] + list(CSV_COLUMNS)
+    for name in ("t", "L12", "T12", "p", "J", "gamma", "J_se", "phi_s", "phi_c", "eps_v", "I", "kappa", "Gamma",
+                 "dissipation", "det_B_minus_1"):
+        assert name in header
+
+
+def test_step_boundaries_are_output_points(f4):
+    for k in range(1, 4):
+        first = np.flatnonzero(f4.step_index == k)[0]
+        assert f4.step_index[first - 1] == k - 1
+
+
+def test_failed_integration_keeps_the_history_and_says_when(model):
+    steps = [StrainStep(1.0, constant(simple_shear_L(-GAMMA_DOT0)), "fine"),
+             StrainStep(1.0, constant(simple_shear_L(-1e5 * GAMMA_DOT0)), "violent")]
+    with pytest.raises(PathError) as err:
+        run_strain_path(model, table5_state(mirror=True), steps, samples=200, max_num_steps=500)
+    assert "step 1 (violent)" in str(err.value) and "after t = 1.0" in str(err.value)
+    assert "state [" in str(err.value)
+    partial = err.value.partial
+    assert partial is not None and partial.t[-1] == pytest.approx(1.0) and len(partial.t) >= 50
+
+
+def test_bad_duration_is_rejected():
+    with pytest.raises(ValueError, match="duration = -1.0 must be finite and > 0"):
+        StrainStep(-1.0, constant(np.zeros(9)), "bad")
+
+
+def test_cli_writes_csv_and_png(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "symgran", "paper", "fig3", "--out", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "fig3.csv").stat().st_size > 1000
+    assert (tmp_path / "fig3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = subprocess.run([sys.executable, "-m", "symgran", "paper", "fig5", "--out", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "not yet implemented" in r.stderr
