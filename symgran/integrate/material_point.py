@@ -35,7 +35,7 @@ from scipy.linalg import expm
 
 __all__ = ["StepResult", "material_point_update", "newton", "MAX_NEWTON_ITERATIONS"]
 
-MAX_NEWTON_ITERATIONS = 30
+MAX_NEWTON_ITERATIONS = 50
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
@@ -71,11 +71,15 @@ def _components(B):
     return np.stack([B[..., i, j] for i, j in _SYM], axis=-1)
 
 
-def newton(residual_and_jacobian, y0, scale, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS):
-    """Batched Newton: returns (converged, iterations, y, scaled residual), never raises.
+def newton(residual_and_jacobian, y0, scale, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS, residual=None,
+           max_halvings=30):
+    """Batched damped Newton: returns (converged, iterations, y, scaled residual, calls), never raises.
 
-    ``residual_and_jacobian(y, active)`` returns R (n, m) and dR/dy (n, m, m)
-    for the rows ``active``; convergence is ||R / scale||_inf <= tol per point.
+    ``residual_and_jacobian(y, rows)`` returns R (n, m) and dR/dy (n, m, m) for
+    the rows ``rows``; convergence is ||R / scale||_inf <= tol per point.  With
+    ``residual(y, rows)`` given, each Newton step is backtracked (halved up to
+    ``max_halvings`` times) until the scaled residual decreases, which keeps the
+    iteration from diverging across the model's kinks (J_se = 1, yield).
     """
     y = y0.copy()
     n = y.shape[0]
@@ -83,25 +87,49 @@ def newton(residual_and_jacobian, y0, scale, tol=1e-10, max_iterations=MAX_NEWTO
     iterations = np.zeros(n, dtype=int)
     res = np.full(n, np.inf)
     calls = 0
+
+    def norm(R, rows):
+        r = np.max(np.abs(R) / scale[rows], axis=1)
+        return np.where(np.isfinite(r), r, np.inf)
+
     for it in range(max_iterations + 1):
         active = np.flatnonzero(~converged)
         if active.size == 0:
             break
         R, J = residual_and_jacobian(y[active], active)
         calls += 1
-        r = np.max(np.abs(R) / scale[active], axis=1)
+        r = norm(R, active)
         res[active] = r
-        done = np.isfinite(r) & (r <= tol)
+        done = r <= tol
         converged[active[done]] = True
         step = ~done & np.isfinite(r)
         if it == max_iterations or not np.any(step):
             break
         idx = active[step]
+        dy = np.zeros((idx.size, y.shape[1]))
         try:
             dy = np.linalg.solve(J[step], -R[step][..., None])[..., 0]
         except np.linalg.LinAlgError:
-            break
-        y[idx] += dy
+            ok = np.linalg.cond(J[step]) < 1 / np.finfo(float).eps
+            if np.any(ok):
+                dy[ok] = np.linalg.solve(J[step][ok], -R[step][ok][..., None])[..., 0]
+        if residual is None:
+            y[idx] += dy
+        else:
+            lam = np.ones(idx.size)
+            pending = np.arange(idx.size)
+            r0 = r[step]
+            for _ in range(max_halvings + 1):
+                trial = y[idx[pending]] + lam[pending, None] * dy[pending]
+                rt = norm(residual(trial, idx[pending]), idx[pending])
+                accept = rt < r0[pending]
+                y[idx[pending[accept]]] = trial[accept]
+                pending = pending[~accept]
+                if pending.size == 0:
+                    break
+                lam[pending] *= 0.5
+            if pending.size:  # no decrease along the Newton direction: take the smallest step anyway
+                y[idx[pending]] += lam[pending, None] * dy[pending]
         iterations[idx] += 1
     return converged, iterations, y, res, calls
 
@@ -177,8 +205,13 @@ def material_point_update(numpy_module, x_n, L, h, p, tol=1e-10, max_iterations=
         R = y - xp[rows] - h * f
         return R, np.eye(8)[None] - h * J
 
+    def residual(y, rows):
+        counters["nfev"] += 1
+        return y - xp[rows] - h * numpy_module.rate_parts(y, L[rows], p)[1]
+
     with np.errstate(all="ignore"):
-        converged, iterations, y, res, njev = newton(residual_and_jacobian, xp, scale, tol, max_iterations)
+        converged, iterations, y, res, njev = newton(residual_and_jacobian, xp, scale, tol, max_iterations,
+                                                     residual=residual)
         x_new, dproj = _project(y)
         T, dT_dx = numpy_module.stress_jac(x_new, p)
     n = x_n.shape[0]

@@ -128,3 +128,18 @@ def test_newton_solves_a_closed_form_problem_and_counts_work():
     assert np.all(conv)
     np.testing.assert_allclose(y[:, 0], np.sqrt(a[:, 0]), rtol=4e-15)
     assert np.all(its <= 7) and calls == its.max() + 1
+
+
+def test_line_search_converges_where_plain_newton_diverges():
+    # R(y) = arctan(y): plain Newton diverges from |y0| > 1.3917, the damped one converges to 0
+    def rj(y, rows):
+        return np.arctan(y), (1 / (1 + y ** 2))[..., None]
+
+    def r(y, rows):
+        return np.arctan(y)
+
+    y0 = np.array([[2.0], [-5.0], [0.5]])
+    plain, _, _, _, _ = newton(rj, y0.copy(), np.ones((3, 1)), tol=1e-12, max_iterations=40)
+    damped, its, y, _, _ = newton(rj, y0.copy(), np.ones((3, 1)), tol=1e-12, max_iterations=40, residual=r)
+    assert list(plain) == [False, False, True]
+    assert np.all(damped) and np.max(np.abs(y)) < 1e-12
