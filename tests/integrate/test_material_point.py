@@ -139,7 +139,8 @@ def test_line_search_converges_where_plain_newton_diverges():
         return np.arctan(y)
 
     y0 = np.array([[2.0], [-5.0], [0.5]])
-    plain, _, _, _, _ = newton(rj, y0.copy(), np.ones((3, 1)), tol=1e-12, max_iterations=40)
+    with np.errstate(over="ignore"):   # the plain iteration is meant to blow up
+        plain, _, _, _, _ = newton(rj, y0.copy(), np.ones((3, 1)), tol=1e-12, max_iterations=40)
     damped, its, y, _, _ = newton(rj, y0.copy(), np.ones((3, 1)), tol=1e-12, max_iterations=40, residual=r)
     assert list(plain) == [False, False, True]
     assert np.all(damped) and np.max(np.abs(y)) < 1e-12
