@@ -36,7 +36,6 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     """Integrate steps whose L is prescribed except for the rates freed by the held stresses."""
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)
-    model._p_current = P
     unknown = [h for h in held if h not in STRESS_INDEX]
     if unknown:
         raise ValueError(f"held quantity {unknown[0]!r} is not one of {', '.join(STRESS_INDEX)}")
@@ -68,7 +67,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
             sol = integ(x0=state, z0=z, p=P)
         except RuntimeError as exc:
             X = np.concatenate(X_out)
-            partial = _post(model, np.concatenate(T_out), X[:, :8], np.concatenate(L_out) if L_out else
+            partial = _post(model, P, np.concatenate(T_out), X[:, :8], np.concatenate(L_out) if L_out else
                             np.zeros((len(X), 9)), X[:, 8], X[:, 9], np.concatenate(S_out))
             raise PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = "
                             f"{float(t_start)!r}, state {state[:8].tolist()}: "
@@ -84,7 +83,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
         state, z = X[-1], U[-1]
         t_start = grid[-1]
     X = np.concatenate(X_out)
-    return _post(model, np.concatenate(T_out), X[:, :8], np.concatenate(L_out), X[:, 8], X[:, 9],
+    return _post(model, P, np.concatenate(T_out), X[:, :8], np.concatenate(L_out), X[:, 8], X[:, 9],
                  np.concatenate(S_out))
 
 

@@ -89,9 +89,8 @@ class PathError(RuntimeError):
         self.partial = partial
 
 
-def _post(model: Model, t, X, L, J, gamma, steps):
+def _post(model: Model, P, t, X, L, J, gamma, steps):
     n = model.numpy
-    P = model._p_current
     T = n.stress(X, P)
     out = n.outputs(X, L, P)
     en = n.energetics(X, L, P)
@@ -118,7 +117,6 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
-    model._p_current = P
     cas = load_generated_module(model.name, "casadi", model.directory)
     total = sum(s.duration for s in steps)
     xs = ca.SX.sym("x", 10)
@@ -141,7 +139,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
         try:
             sol = np.array(integ(x0=state, p=P)["xf"]).T
         except RuntimeError as exc:
-            partial = _post(model, np.concatenate(T_out), np.concatenate(X_out)[:, :8], np.concatenate(L_out),
+            partial = _post(model, P, np.concatenate(T_out), np.concatenate(X_out)[:, :8], np.concatenate(L_out),
                             np.concatenate(X_out)[:, 8], np.concatenate(X_out)[:, 9], np.concatenate(S_out))
             raise PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
                             f"state {state[:8].tolist()}: {exc}".splitlines()[0], partial) from exc
@@ -152,7 +150,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
         state = sol[-1]
         t_start = grid[-1]
     X = np.concatenate(X_out)
-    traj = _post(model, np.concatenate(T_out), X[:, :8], np.concatenate(L_out), X[:, 8], X[:, 9],
+    traj = _post(model, P, np.concatenate(T_out), X[:, :8], np.concatenate(L_out), X[:, 8], X[:, 9],
                  np.concatenate(S_out))
     bad = ~np.all(np.isfinite(traj.x), axis=1)
     if np.any(bad):
