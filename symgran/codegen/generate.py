@@ -13,7 +13,7 @@ from importlib import metadata
 from pathlib import Path
 
 from ..symbolic.derive import derive
-from ..symbolic.loader import DerivationError, derivation_files, load_model_spec, source_hash
+from ..symbolic.loader import derivation_files, load_model, source_hash
 from .programs import build_programs
 from .render import header, render_casadi, render_numpy
 
@@ -65,20 +65,7 @@ class Rendered:
 
 
 def render_model(path: Path, command: str) -> Rendered:
-    spec = load_model_spec(path)
-    module = None
-    try:
-        from ..symbolic.loader import load_derivation_module
-        module = load_derivation_module(path)
-    except DerivationError:
-        pass
-    sources = [path]
-    # A variant loads its base through load_sibling; hash every sibling it reads.
-    if module is not None:
-        for value in vars(module).values():
-            f = getattr(value, "__file__", None)
-            if f and Path(f).resolve().parent == path.resolve().parent:
-                sources.append(Path(f))
+    spec, sources = load_model(path)   # a variant's sources include the base it loads
     src_hash = source_hash(sources)
     label = f"{path.parent.name}/{path.name}" + "".join(
         f" + {Path(s).parent.name}/{Path(s).name}" for s in sorted({Path(s).name for s in sources[1:]}))

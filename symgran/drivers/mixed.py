@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.model import Model, load_generated_module
-from .strain_path import PathError, _post
+from .strain_path import _failure, _post, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
 
@@ -24,10 +24,10 @@ STRESS_INDEX = {"T11": (0, 0), "T22": (1, 1), "T33": (2, 2), "T12": (0, 1), "T13
 
 
 def _direction(i, j):
+    """E = sym(e_i (x) e_j), row-major: the symmetric rate D_ij freed by holding T_ij."""
     E = np.zeros((3, 3))
-    E[i, j] = E[j, i] = 1.0 if i != j else 1.0
-    if i != j:
-        E *= 0.5
+    E[i, j] += 0.5
+    E[j, i] += 0.5
     return E.reshape(9)
 
 
@@ -58,20 +58,14 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
         f = cas.rhs_expr(xs[:8], L, ps)
         alg = ca.mtimes(dT[rows, :], f) + alpha * (T[rows] - ca.DM(target))
         ode = ca.vertcat(f, xs[8] * (L[0] + L[4] + L[8]), L[1])
-        n_k = max(2, int(round(samples * step.duration / total)))
-        grid = t_start + step.duration * np.arange(1, n_k + 1) / n_k
+        grid = _step_grid(step, total, samples, t_start)
         integ = ca.integrator(f"mixed{k}", "idas", {"x": xs, "z": us, "p": ps, "t": ts, "ode": ode, "alg": alg},
                               t_start, grid, {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)})
         Lfun = ca.Function("L", [ts, us], [L])
         try:
             sol = integ(x0=state, z0=z, p=P)
         except RuntimeError as exc:
-            X = np.concatenate(X_out)
-            partial = _post(model, P, np.concatenate(T_out), X[:, :8], np.concatenate(L_out) if L_out else
-                            np.zeros((len(X), 9)), X[:, 8], X[:, 9], np.concatenate(S_out))
-            raise PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = "
-                            f"{float(t_start)!r}, state {state[:8].tolist()}: "
-                            f"{str(exc).splitlines()[0]}", partial) from exc
+            raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out) from exc
         X = np.array(sol["xf"]).T
         U = np.array(sol["zf"]).T
         if k == 0:

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass, field
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 
@@ -108,6 +106,21 @@ def _post(model: Model, P, t, X, L, J, gamma, steps):
     return Trajectory(t, X, L, J, gamma, steps, cols)
 
 
+def _step_grid(step, total, samples, t_start):
+    """Output times of one step: its share of ``samples``, ending exactly at the step boundary."""
+    n_k = max(2, int(round(samples * step.duration / total)))
+    return t_start + step.duration * np.arange(1, n_k + 1) / n_k
+
+
+def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out):
+    """PathError naming step, time and state, carrying the history computed so far."""
+    X = np.concatenate(X_out)
+    L = np.concatenate(L_out) if L_out else np.zeros((len(X), 9))
+    partial = _post(model, P, np.concatenate(T_out), X[:, :8], L, X[:, 8], X[:, 9], np.concatenate(S_out))
+    return PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
+                     f"state {state[:8].tolist()}: {str(exc).splitlines()[0]}", partial)
+
+
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
                     max_num_steps=200_000) -> Trajectory:
     """Integrate the steps in turn; ``samples`` output points spread over the whole path.
@@ -129,8 +142,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
         Lexpr = ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)])
         f = cas.rhs_expr(xs[:8], Lexpr, ps)
         ode = ca.vertcat(f, xs[8] * (Lexpr[0] + Lexpr[4] + Lexpr[8]), Lexpr[1])
-        n_k = max(2, int(round(samples * step.duration / total)))
-        grid = t_start + step.duration * np.arange(1, n_k + 1) / n_k
+        grid = _step_grid(step, total, samples, t_start)
         integ = ca.integrator(f"step{k}", "cvodes", {"x": xs, "p": ps, "t": ts, "ode": ode}, t_start, grid,
                               {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)})
         Lfun = ca.Function("Lt", [ts], [Lexpr])
@@ -139,10 +151,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
         try:
             sol = np.array(integ(x0=state, p=P)["xf"]).T
         except RuntimeError as exc:
-            partial = _post(model, P, np.concatenate(T_out), np.concatenate(X_out)[:, :8], np.concatenate(L_out),
-                            np.concatenate(X_out)[:, 8], np.concatenate(X_out)[:, 9], np.concatenate(S_out))
-            raise PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
-                            f"state {state[:8].tolist()}: {exc}".splitlines()[0], partial) from exc
+            raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out) from exc
         T_out.append(grid)
         X_out.append(sol)
         L_out.append(np.array(Lfun(grid.reshape(1, -1))).T.reshape(-1, 9))

@@ -33,10 +33,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from ..runtime.tensors import SYM_INDEX as _SYM
+from ..runtime.tensors import sym_components as _components
+from ..runtime.tensors import sym_matrix as _to_matrix
+
 __all__ = ["StepResult", "material_point_update", "newton", "MAX_NEWTON_ITERATIONS"]
 
 MAX_NEWTON_ITERATIONS = 50
-_SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
 @dataclass
@@ -57,18 +60,6 @@ class StepResult:
     @property
     def success(self) -> bool:
         return bool(np.all(self.converged))
-
-
-def _to_matrix(c):
-    B = np.empty(c.shape[:-1] + (3, 3))
-    for k, (i, j) in enumerate(_SYM):
-        B[..., i, j] = c[..., k]
-        B[..., j, i] = c[..., k]
-    return B
-
-
-def _components(B):
-    return np.stack([B[..., i, j] for i, j in _SYM], axis=-1)
 
 
 def newton(residual_and_jacobian, y0, scale, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS, residual=None,

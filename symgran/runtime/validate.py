@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .tensors import sym_matrix
+
 __all__ = ["InvalidInputError", "check_parameters", "check_state", "as_batch", "check_finite"]
 
 
@@ -63,10 +65,7 @@ def check_state(x, phi_J=1.0, det_tol=1e-8):
     x2 = np.atleast_2d(x)
     J, phi = x2[:, 0], x2[:, 7]
     phi_J = np.broadcast_to(np.asarray(phi_J, dtype=float), J.shape)
-    B = np.empty((x2.shape[0], 3, 3))
-    for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
-        B[:, i, j] = x2[:, 1 + k]
-        B[:, j, i] = x2[:, 1 + k]
+    B = sym_matrix(x2[:, 1:7])
     checks = [
         (J > 0, "J_se must be > 0", J),
         (phi > 0, "phi_s must be in (0, phi_J)", phi),

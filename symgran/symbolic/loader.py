@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-import sys
 import traceback
 from pathlib import Path
 
 from .spec import ModelSpec, SpecError
 
-__all__ = ["DerivationError", "derivation_files", "load_derivation_module", "load_model_spec", "load_sibling",
+__all__ = ["DerivationError", "derivation_files", "load_derivation_module", "load_model", "load_model_spec", "load_sibling",
            "source_hash"]
 
 
@@ -38,7 +37,6 @@ def load_derivation_module(path: Path):
             line = exc.lineno
         where = f"{path.name}" + (f", line {line}" if line else "")
         raise DerivationError(f"{where}: {type(exc).__name__}: {exc}") from exc
-    module.__symgran_sources__ = getattr(module, "__symgran_sources__", [path])
     return module
 
 
@@ -48,6 +46,11 @@ def load_sibling(this_file, stem):
 
 
 def load_model_spec(path: Path) -> ModelSpec:
+    return load_model(path)[0]
+
+
+def load_model(path: Path):
+    """(spec, source files): the derivation file and the sibling files it loaded (variants)."""
     path = Path(path)
     module = load_derivation_module(path)
     if not callable(getattr(module, "model", None)):
@@ -65,7 +68,9 @@ def load_model_spec(path: Path) -> ModelSpec:
         raise DerivationError(f"{path.name}: model() returned {type(spec).__name__}, not a ModelSpec")
     if spec.name != path.stem:
         raise DerivationError(f"{path.name}: model() is named {spec.name!r}; it must be named {path.stem!r}")
-    return spec
+    siblings = [Path(v.__file__) for v in vars(module).values()
+                if getattr(v, "__file__", None) and Path(v.__file__).resolve().parent == path.resolve().parent]
+    return spec, [path] + siblings
 
 
 def source_hash(paths) -> str:

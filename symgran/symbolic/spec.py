@@ -126,7 +126,6 @@ class ModelSpec:
     outputs: tuple[tuple[Quantity, sp.Expr], ...]
     laws: tuple[Law, ...]
     stress_is_derived: bool = True
-    sources: tuple[str, ...] = field(default=())
     definitions: tuple[Definition, ...] = field(default=())
     certificate: Certificate | None = None
     distortional_rate: tuple[sp.Expr, ...] = field(default=())
@@ -333,12 +332,12 @@ class ModelBuilder:
         self._laws.append(Law(name, args, sp.sympify(expr), unit, doc))
 
     # -- freeze ------------------------------------------------------------
-    def build(self, sources=()) -> ModelSpec:
+    def build(self) -> ModelSpec:
         for what in ("density", "energy", "elastic"):
             self._require(what)
         T = self.stress()
         skew = self._stress_cache[1] if self._stress_override is None else sp.zeros(3, 3)
-        allowed = set(self.state_symbols_list()) | {q.symbol for q in self.inputs} | {
+        allowed = {q.symbol for q in self.states} | {q.symbol for q in self.inputs} | {
             p.symbol for p in self._parameters} | {d.symbol for d in self._definitions}
         elastic = tuple(self._elastic.get(n, sp.Integer(0)) for n in _STATE_NAMES)
         inelastic = tuple(self._inelastic.get(n, sp.Integer(0)) for n in _STATE_NAMES)
@@ -355,10 +354,7 @@ class ModelBuilder:
             parameters=tuple(self._parameters), density=self._density, energy=self._energy,
             elastic_rate=elastic, inelastic_rate=inelastic, stress=T, stress_skew=skew,
             outputs=tuple(self._outputs), laws=tuple(self._laws),
-            stress_is_derived=self._stress_override is None, sources=tuple(sources),
+            stress_is_derived=self._stress_override is None,
             definitions=tuple(self._definitions), certificate=self._certificate,
             distortional_rate=tuple(self._distortional.get(n, sp.Integer(0)) for n in _STATE_NAMES),
         )
-
-    def state_symbols_list(self):
-        return [q.symbol for q in self.states]

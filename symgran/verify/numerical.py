@@ -14,18 +14,16 @@ import time
 
 import numpy as np
 
+from ..runtime.tensors import sym_matrix
 from .result import FAIL, PASS, CheckResult
 
 __all__ = ["sample_domain", "check_falsification", "check_determinant_rate", "check_jacobians",
-           "check_backends", "B_matrices"]
+           "check_backends"]
 
 
 def B_matrices(X):
-    B = np.empty(X.shape[:-1] + (3, 3))
-    for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
-        B[..., i, j] = X[..., 1 + k]
-        B[..., j, i] = X[..., 1 + k]
-    return B
+    """Be of states (..., 8), or of any (..., 8) rate vector laid out like the state."""
+    return sym_matrix(X[..., 1:7])
 
 
 def sample_domain(rng, n, phi_J):
@@ -51,8 +49,7 @@ def sample_domain(rng, n, phi_J):
 
 
 def _dissipation_from_pieces(numpy_module, X, L, P):
-    T6 = numpy_module.stress(X, P)
-    T = B_matrices(np.column_stack([np.zeros(len(X)), T6, np.zeros(len(X))]))
+    T = sym_matrix(numpy_module.stress(X, P))
     Lm = L.reshape(-1, 3, 3)
     D = 0.5 * (Lm + np.transpose(Lm, (0, 2, 1)))
     power = np.einsum("nij,nij->n", T, D)
@@ -130,7 +127,7 @@ def check_determinant_rate(numpy_module, P, n=20_000, seed=1) -> CheckResult:
 
 
 def _smooth_points(numpy_module, P, rng, n):
-    """Points with margins from every kink: compressed, yielding, phi_s away from phi_c."""
+    """Points with margins from every kink: compressed, yielding (generated g > 0.05), phi_s away from phi_c."""
     X, L = [], []
     on = numpy_module.OUTPUT_NAMES
     while len(X) < n:
@@ -143,11 +140,8 @@ def _smooth_points(numpy_module, P, rng, n):
         if rng.random() < 0.5:
             l[[0, 4, 8]] -= abs(rng.normal()) * 0.2  # compaction
         out = numpy_module.outputs(x, l, P)
-        g = out[on.index("gamma_e")]
-        k_ = out[on.index("kappa")]
-        C = P[numpy_module.PARAMETER_NAMES.index("C")]
         tr = l[0] + l[4] + l[8]
-        if (g > 1.05 * (1 - C) * k_ and abs(x[7] - out[on.index("phi_c")]) > 1e-3 and abs(tr) > 1e-3
+        if (out[on.index("g")] > 0.05 and abs(x[7] - out[on.index("phi_c")]) > 1e-3 and abs(tr) > 1e-3
                 and out[on.index("kappa")] > 1.05 * P[numpy_module.PARAMETER_NAMES.index("kappa_c")]):
             X.append(x)
             L.append(l)

@@ -16,7 +16,7 @@ import time
 import sympy as sp
 
 from ..symbolic import tensors as t
-from ..symbolic.derive import derive, energy_rate
+from ..symbolic.derive import energy_rate
 from ..symbolic.spec import ModelSpec
 from .lemmas import LEMMAS, prove, spd_lemmas
 from .result import FAIL, NOT_PROVED, PASS, CheckResult
@@ -76,13 +76,11 @@ def _identically_zero(expr, variables, rng_seed=0):
     # numerator of the single fraction, expanded: far cheaper than cancel/expand on the whole
     if sp.expand(sp.fraction(sp.together(abstracted))[0]) == 0:
         return True, ""
-    # Not proved by abstraction: evaluate exactly at random admissible rationals.
+    # Not proved by abstraction: a nonzero exact value at one generic point disproves the
+    # identity (any point will do, admissible or not); a zero value leaves it undecided.
     import random
     rnd = random.Random(rng_seed)
-    point = {}
-    for sym in sorted(expr.free_symbols, key=sp.default_sort_key):
-        point[sym] = sp.Rational(rnd.randint(1, 997), 1000) if sym.name.startswith("b1") and sym.name != "b11" \
-            else sp.Rational(rnd.randint(1001, 1997), 1000)
+    point = {s: sp.Rational(rnd.randint(1001, 1997), 1000) for s in sorted(expr.free_symbols, key=sp.default_sort_key)}
     value = expr.xreplace(point).evalf(60)
     if value.is_number and abs(value) > sp.Float("1e-40", 60):
         return False, ", ".join(f"{k}={v}" for k, v in point.items())
@@ -105,8 +103,7 @@ def check_unimodularity(spec: ModelSpec) -> CheckResult:
     if not _is_zero(trace_rate):
         failures.append("tr(adj(Be) dBe/dt) is not identically 0")
     dist = _rate_matrix(spec, spec.distortional_rate)
-    opaque = sorted({s for d in spec.definitions for s in [d.symbol] if any(e.has(s) for e in dist)},
-                    key=sp.default_sort_key)
+    opaque = [d.symbol for d in spec.definitions if dist.has(d.symbol)]
     directions = [(str(s), -dist.diff(s)) for s in opaque] or [("inelastic rate", dist)]
     for label, A in directions:
         if not _is_zero(t.dot(A, B.adjugate().T)):  # A . B^-1 = A . adj(B)^T / det B
@@ -129,7 +126,6 @@ def check_hyperelastic_reduction(spec: ModelSpec) -> CheckResult:
     cert = spec.certificate
     if cert is None:
         return CheckResult("hyperelastic reduction", "symbolic", NOT_PROVED, where="the model declares no branches")
-    d = derive(spec, opaque=True)
     Dm = t.sym(t.velocity_gradient(spec.input_symbols))
     power = t.dot(spec.stress, Dm)
     D_el = power - energy_rate(spec, spec.elastic_rate, opaque=True)
@@ -138,7 +134,6 @@ def check_hyperelastic_reduction(spec: ModelSpec) -> CheckResult:
         expr = _apply(D_el, [subs, cert.margins])
         if not _is_zero(expr):
             failures.append(f"D != 0 for an elastic process in the {label} branch")
-    del d
     return CheckResult("hyperelastic reduction", "symbolic", FAIL if failures else PASS, where="; ".join(failures),
                        detail="Gamma = 0, phi_s fixed; branches: " + ", ".join(
                            lbl for lbl, _ in (cert.compression, cert.expansion)), seconds=time.perf_counter() - t0)

@@ -5,6 +5,7 @@ import pytest
 from scipy.linalg import expm
 
 from symgran.drivers import StrainStep, run_strain_path
+from symgran.runtime.tensors import sym_matrix
 from tests.conftest import simple_shear_L, table5_state
 
 OMEGA = 1.3                                   # rad/s
@@ -30,8 +31,7 @@ def rotated_L(L0, spin=True):
     return L_of
 
 
-def sym(v):
-    return np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+sym = sym_matrix
 
 
 def test_stress_rotates_with_a_superposed_rigid_motion(model, P):

@@ -5,11 +5,12 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from symgran.integrate import material_point_update, newton
+from symgran.runtime.tensors import sym_matrix
 from tests.conftest import random_states, simple_shear_L, table5_state
 
 
 def B_of(x):
-    return np.array([[x[1], x[4], x[5]], [x[4], x[2], x[6]], [x[5], x[6], x[3]]])
+    return sym_matrix(np.asarray(x)[..., 1:7])
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -144,3 +145,20 @@ def test_line_search_converges_where_plain_newton_diverges():
     damped, its, y, _, _ = newton(rj, y0.copy(), np.ones((3, 1)), tol=1e-12, max_iterations=40, residual=r)
     assert list(plain) == [False, False, True]
     assert np.all(damped) and np.max(np.abs(y)) < 1e-12
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_exact_predictor_is_the_flow_of_the_generated_elastic_rates(model, P, seed):
+    """The predictor solves the elastic kinematics by hand (exp(hL')); tie it to the derivation:
+    (x_pred(h) - x_n)/h -> the generated elastic rate as h -> 0, at first order."""
+    from symgran.integrate.material_point import _predictor
+    rng = np.random.default_rng(20 + seed)
+    x = random_states(rng, 1, expanded_fraction=0.0)
+    L = rng.normal(size=(1, 9))
+    elastic = model.numpy.rate_parts(x, L, P)[0][0]
+    errors = []
+    for h in (1e-4, 5e-5):
+        xp, _ = _predictor(x, L, h)
+        errors.append(np.max(np.abs((xp[0] - x[0]) / h - elastic)))
+    assert errors[0] < 1e-3 * np.max(np.abs(elastic))
+    assert 1.8 < errors[0] / errors[1] < 2.2          # the difference quotient converges at first order
