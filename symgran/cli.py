@@ -73,6 +73,7 @@ def _verify(args) -> int:
 
 
 def _paper(args) -> int:
+    from .drivers import PathError
     from .examples.paper import FIGURES, run_figure
     figs = list(FIGURES) if args.figure == "all" else [args.figure]
     for fig in figs:
@@ -81,6 +82,11 @@ def _paper(args) -> int:
         except ValueError as exc:
             print(f"symgran paper: error: {exc}", file=sys.stderr)
             return 2
+        except PathError as exc:
+            print(f"symgran paper: {fig} failed: {exc}", file=sys.stderr)
+            for path in getattr(exc, "written", []):
+                print(f"wrote the history computed so far to {path}", file=sys.stderr)
+            return 1
         for path in written:
             print(f"wrote {path}")
     return 0
@@ -106,8 +112,8 @@ def main(argv=None) -> int:
     v.add_argument("--generated", help="folder of generated code (default: the project's generated/)")
     v.add_argument("--samples", type=int, default=100_000, help="falsification samples (default 100000)")
     v.set_defaults(func=_verify)
-    pp = sub.add_parser("paper", help="the paper's examples (Figs. 1-4 so far): CSV and PNG")
-    pp.add_argument("figure", help="fig1, fig2, fig3, fig4 or all")
+    pp = sub.add_parser("paper", help="the paper's examples (Figs. 1-5 so far): CSV and PNG")
+    pp.add_argument("figure", help="fig1 ... fig5 or all")
     pp.add_argument("--out", default="out", help="output folder (default: out)")
     pp.add_argument("--model", default="granular")
     pp.add_argument("--no-plots", action="store_true")

@@ -1,14 +1,24 @@
 """Mixed stress/strain-rate control as an index-1 DAE on CasADi IDAS.
 
-A held stress component T_ij (i <= j) frees the symmetric rate D_ij (the spin
-stays prescribed): L = L_prescribed(t) + sum_k u_k E_k with E_k = sym(e_i (x) e_j).
-The unknown rates u are algebraic, defined by the stress-rate condition
+Holding stress quantities frees rates u along directions E_k (``rates.py``):
+L = L_prescribed(t) + sum_k u_k E_k.  The unknown rates are algebraic,
+defined by the stress-rate condition
 
-    (dT/dx)(x) f(x, L(u)) + alpha (T(x) - T_target) = 0     (held rows)
+    (dT_h/dx)(x) f(x, L(u)) - target_h'(t) + alpha (T_h(x) - target_h(t)) = 0
 
-which is index 1 (T(x) - T_target = 0 alone would be index 2); the alpha
-term is Baumgarte drift correction.  This generalises (76)-(81) of the paper
-to any pairing; nothing of (77) is typed here: dT/dx and f are generated.
+which is index 1 (T_h(x) - target = 0 alone would be index 2); the alpha term
+is Baumgarte drift correction.  This generalises (76)-(81) of the paper to any
+pairing; nothing of (77) is typed here: dT/dx and f are generated.
+
+Branches.  When the freed rates change D.I, f has a kink at D.I = 0 (the
+<-D.I> of (28)), and Newton inside IDAS stalls on it.  So each step runs on
+one branch -- compaction (c = -D.I >= 0) or dilation (c <= 0) -- with the
+algebraic condition written through the affine extension of that branch
+(``rates.py``), which is smooth.  When c leaves the branch the crossing is
+found by bisection and the run continues on the other branch.  At every
+branch choice the freed rates are solved and decided by ``solve_rates``; a
+state where none exist stops the run with "no velocity gradient satisfies
+...", and an IDAS failure on a state where they exist is reported as such.
 """
 from __future__ import annotations
 
@@ -16,90 +26,229 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.model import Model, load_generated_module
-from .strain_path import _failure, _post, _step_grid
+from .rates import NO_SOLUTION, SOLVED, STRESS_INDEX, FreeDirections, solve_rates
+from .strain_path import PathError, _partial, _post, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
 
-STRESS_INDEX = {"T11": (0, 0), "T22": (1, 1), "T33": (2, 2), "T12": (0, 1), "T13": (0, 2), "T23": (1, 2)}
+_BRANCH_NAMES = {1.0: "compaction", -1.0: "dilation", None: "smooth"}
 
 
-def _direction(i, j):
-    """E = sym(e_i (x) e_j), row-major: the symmetric rate D_ij freed by holding T_ij."""
-    E = np.zeros((3, 3))
-    E[i, j] += 0.5
-    E[j, i] += 0.5
-    return E.reshape(9)
+class _Step:
+    """One step's DAE on each branch, in normalised time t = t_a + tau * delta, tau in [0, 1]."""
 
-
-def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, rtol=1e-10, atol=1e-12,
-                   samples=2000, alpha=10.0, max_num_steps=200_000):
-    """Integrate steps whose L is prescribed except for the rates freed by the held stresses."""
-    P = model.parameters() if p is None else model.check_parameters(p)
-    x0 = model.check_state(x0, P)
-    unknown = [h for h in held if h not in STRESS_INDEX]
-    if unknown:
-        raise ValueError(f"held quantity {unknown[0]!r} is not one of {', '.join(STRESS_INDEX)}")
-    rows = [model.stress_names.index(h) for h in held]
-    E = np.array([_direction(*STRESS_INDEX[h]) for h in held])       # (k, 9)
-    cas = load_generated_module(model.name, "casadi", model.directory)
-    xs, ps, ts = ca.SX.sym("x", 10), ca.SX.sym("p", len(P)), ca.SX.sym("t")
-    us = ca.SX.sym("u", len(held))
-    T = cas.stress_expr(xs[:8], ps)
-    dT = ca.jacobian(T, xs[:8])
-    target = np.array(model.numpy.stress(x0, P))[rows]
-    total = sum(s.duration for s in steps)
-    state = np.concatenate([x0, [1.0, 0.0]])
-    z = np.zeros(len(held))
-    T_out, X_out, L_out, S_out = [np.array([0.0])], [state[None]], [], [np.array([0])]
-    t_start = 0.0
-    for k, step in enumerate(steps):
+    def __init__(self, cas, model, fd, step, targets, n_params, chunk, alpha, opts, name):
+        xs, us = ca.SX.sym("x", 10), ca.SX.sym("u", len(fd.names))
+        ps, ts = ca.SX.sym("p", n_params), ca.SX.sym("t")
+        ta, dl, tau = ca.SX.sym("t_a"), ca.SX.sym("delta"), ca.SX.sym("tau")
         Lp = ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)])
-        L = Lp + ca.mtimes(ca.DM(E.T), us)
+        E = ca.DM(fd.E.T)
+        Th = ca.mtimes(ca.DM(fd.weights), cas.stress_expr(xs[:8], ps))
+        dTh = ca.jacobian(Th, xs[:8])
+        target = ca.vertcat(*[tg(ts) for tg in targets])
+        dtarget = ca.jacobian(target, ts)
+        self.w = fd.trace_weights()
+        self.volumetric = not np.allclose(self.w, 0.0)
+        I3 = ca.DM(np.eye(3).reshape(9))
+
+        def F(L):
+            return ca.mtimes(dTh, cas.rhs_expr(xs[:8], L, ps)) - dtarget
+
+        L = Lp + ca.mtimes(E, us)
+        c = -(L[0] + L[4] + L[8])
         f = cas.rhs_expr(xs[:8], L, ps)
-        alg = ca.mtimes(dT[rows, :], f) + alpha * (T[rows] - ca.DM(target))
         ode = ca.vertcat(f, xs[8] * (L[0] + L[4] + L[8]), L[1])
-        grid = _step_grid(step, total, samples, t_start)
-        integ = ca.integrator(f"mixed{k}", "idas", {"x": xs, "z": us, "p": ps, "t": ts, "ode": ode, "alg": alg},
-                              t_start, grid, {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)})
-        Lfun = ca.Function("L", [ts, us], [L])
-        try:
-            sol = integ(x0=state, z0=z, p=P)
-        except RuntimeError as exc:
-            raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out) from exc
-        X = np.array(sol["xf"]).T
-        U = np.array(sol["zf"]).T
-        if k == 0:
-            L_out.append(np.array(Lfun(t_start, np.array(sol["zf"])[:, 0])).reshape(1, 9))
-        L_out.append(np.array([np.array(Lfun(tg, u)).ravel() for tg, u in zip(grid, U)]))
-        T_out.append(grid)
-        X_out.append(X)
-        S_out.append(np.full(len(grid), k))
-        state, z = X[-1], U[-1]
-        t_start = grid[-1]
-    X = np.concatenate(X_out)
-    return _post(model, P, np.concatenate(T_out), X[:, :8], np.concatenate(L_out), X[:, 8], X[:, 9],
-                 np.concatenate(S_out))
+        drift = alpha * (Th - target)
+        self.L_fun = ca.Function("L", [ts, us], [L])
+        self.Lp_fun = ca.Function("Lp", [ts], [Lp])
+        self.target_fun = ca.Function("target", [ts], [target, dtarget])
+        self.c_fun = ca.Function("c", [ts, us], [c])
+        self.integrators, self.chunk = {}, chunk
+        branches = (1.0, -1.0) if self.volumetric else (None,)
+        for sigma in branches:
+            if sigma is None:
+                alg = F(L) + drift
+            else:
+                L0 = L + c / 3 * I3                           # same D' and spin, D.I = 0
+                Ls = L0 - sigma / 3 * I3                      # same D' and spin, c = sigma (1/s)
+                F0 = F(L0)
+                alg = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
+            t_of_tau = ta + tau * dl
+            dae = {"x": xs, "z": us, "p": ca.vertcat(ps, ta, dl), "t": tau,
+                   "ode": dl * ca.substitute(ode, ts, t_of_tau), "alg": ca.substitute(alg, ts, t_of_tau)}
+            grid = np.arange(1, chunk + 1) / chunk
+            tag = _BRANCH_NAMES[sigma]
+            self.integrators[sigma] = (ca.integrator(f"{name}_{tag}_chunk", "idas", dae, 0.0, grid, opts),
+                                       ca.integrator(f"{name}_{tag}_single", "idas", dae, 0.0, [1.0], opts))
 
 
-def solve_rates(model: Model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, tol=1e-13):
-    """The freed rates u at one state: (dT/dx) f(x, L_prescribed + sum u_k E_k) = 0 on the held rows.
+def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
+                   rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=40):
+    """Integrate steps whose L is prescribed except for the rates freed by the held quantities.
 
-    Newton on generated code (dT/dx from ``stress_jac``, the L-Jacobian of f from
-    ``rhs_jac``).  Returns (u, converged, residual); never raises on a failed solve.
+    ``held`` names stress components (``T11`` ... ``T23``) or ``p``; each frees
+    its default direction (D_ij, or I/3 for ``p``) unless ``directions`` gives
+    one 3x3 direction per held quantity.  ``targets`` maps a held name to a
+    function of time (CasADi-compatible) for a ramped stress; the others are
+    held at their initial values.  Raises :class:`PathError`, with the history
+    so far in ``.partial``, when no velocity gradient satisfies the held
+    quantities or when IDAS fails.
     """
-    from scipy import optimize
     P = model.parameters() if p is None else model.check_parameters(p)
-    rows = [model.stress_names.index(h) for h in held]
-    E = np.array([_direction(*STRESS_INDEX[h]) for h in held])
-    _, dT = model.numpy.stress_jac(x, P)
-    dT = dT[rows]
+    x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
+    fd = FreeDirections.for_held(held, model.stress_names, directions)
+    targets = dict(targets or {})
+    unknown = set(targets) - set(fd.names)
+    if unknown:
+        raise ValueError(f"targets given for {sorted(unknown)}, which are not held ({', '.join(fd.names)})")
+    T0 = fd.weights @ np.asarray(model.numpy.stress(x0, P))
+    target_fns = [targets.get(h, (lambda v: (lambda t: ca.SX(v)))(float(T0[k]))) for k, h in enumerate(fd.names)]
+    cas = load_generated_module(model.name, "casadi", model.directory)
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True}
+    total = sum(s.duration for s in steps)
+    run = _Run(model, P, fd, rtol, atol)
+    run.record(0.0, np.concatenate([x0, [1.0, 0.0]]), None, -1)
+    state, u = run.X[-1][0], None
+    t = 0.0
+    for k, step in enumerate(steps):
+        dae = _Step(cas, model, fd, step, target_fns, len(P), chunk, alpha, opts, f"mixed{k}")
+        grid = _step_grid(step, total, samples, t)
+        state, u, t = run.step(k, step, dae, grid, state, u, t)
+    return run.trajectory()
 
-    def residual(u):
-        return dT @ model.numpy.rhs(x, L_prescribed + E.T @ u, P)
 
-    def jac(u):
-        return dT @ model.numpy.rhs_jac(x, L_prescribed + E.T @ u, P)[2] @ E.T
+class _Run:
+    """Accumulates output and carries one step's branch logic."""
 
-    sol = optimize.root(residual, np.zeros(len(held)), jac=jac, method="hybr", options={"xtol": tol})
-    r = residual(sol.x)
-    return sol.x, bool(sol.success), float(np.max(np.abs(r)))
+    def __init__(self, model, P, fd, rtol, atol):
+        self.model, self.P, self.fd = model, P, fd
+        self.rtol, self.atol = rtol, atol
+        self.T, self.X, self.L, self.S = [], [], [], []
+        self.branch_switches = []
+
+    def record(self, t, x, L, k):
+        self.T.append(np.atleast_1d(t))
+        self.X.append(np.atleast_2d(x))
+        self.L.append(np.zeros((1, 9)) if L is None else np.atleast_2d(L))
+        self.S.append(np.full(len(np.atleast_1d(t)), max(k, 0)))
+
+    def trajectory(self):
+        return _partial(self.model, self.P, self.T, self.X, self.L, self.S)
+
+    def fail(self, message):
+        return PathError(message, self.trajectory())
+
+    def _c_tol(self, u):
+        return 10 * (self.atol + self.rtol * (0.0 if u is None else float(np.max(np.abs(u)))))
+
+    def solve(self, dae, t, x, u_guess):
+        Lp = np.array(dae.Lp_fun(t)).ravel()
+        _, rate = dae.target_fun(t)
+        return solve_rates(self.model, x[:8], Lp, self.fd.names, self.P, u_guess=u_guess,
+                           directions=self.fd.E, target_rate=np.array(rate).ravel())
+
+    def _decide(self, k, step, dae, t, x, u_guess, probe):
+        """Freed rates and branch at (t, x), looking ``probe`` ahead to choose the branch at a kink."""
+        sol = self.solve(dae, t, x, u_guess)
+        if not sol.ok:
+            raise self._unsolved(k, step, t, x, sol)
+        sigma = None
+        if dae.volumetric:
+            ahead = self.solve(dae, t + probe, x, sol.u)
+            u_dir = ahead.u if ahead.ok else sol.u
+            c = float(dae.c_fun(t + probe if ahead.ok else t, u_dir))
+            sigma = -1.0 if c < -self._c_tol(u_dir) else 1.0
+        return sol.u, sigma
+
+    def _unsolved(self, k, step, t, x, sol):
+        where = f"in step {k} ({step.label or 'unnamed'}) at t = {float(t)!r}, state {x[:8].tolist()}"
+        held = ", ".join(self.fd.names)
+        if sol.status == NO_SOLUTION:
+            return self.fail(f"no velocity gradient satisfies the held {held} {where}: {sol.describe()}")
+        return self.fail(f"the solve for the freed rates of {held} did not converge {where} (a Newton failure; "
+                         f"solvability not decided): {sol.describe()}")
+
+    def step(self, k, step, dae, grid, x, u, t):
+        dt_out = grid[1] - grid[0] if len(grid) > 1 else grid[0] - t
+        probe = 1e-3 * dt_out
+        u, sigma = self._decide(k, step, dae, t, x, u, probe)
+        if len(self.T) == 1:                                   # the initial point: its L needs the freed rates
+            self.L[0] = np.array(dae.L_fun(t, u)).reshape(1, 9)
+        chunk_int = {s: v[0] for s, v in dae.integrators.items()}
+        single_int = {s: v[1] for s, v in dae.integrators.items()}
+        pending = list(grid)
+        z = u
+        while pending:
+            aligned = abs((pending[0] - t) - dt_out) <= 1e-9 * max(dt_out, 1e-300)
+            n = dae.chunk
+            if aligned and len(pending) >= n:
+                ts, integ, delta = np.array(pending[:n]), chunk_int[sigma], pending[n - 1] - t
+            else:
+                ts, integ, delta = np.array(pending[:1]), single_int[sigma], pending[0] - t
+            X, Z = self._integrate(k, step, dae, integ, sigma, t, x, z, delta)
+            cs = np.array([float(dae.c_fun(tt, zz)) for tt, zz in zip(ts, Z)]) if sigma is not None else None
+            bad = np.flatnonzero(sigma * cs < -self._c_tol(Z[-1])) if sigma is not None else []
+            if len(bad):
+                j = int(bad[0])
+                t_prev = t if j == 0 else ts[j - 1]
+                x_prev, z_prev = (x, z) if j == 0 else (X[j - 1], Z[j - 1])
+                self._accept(dae, k, ts[:j], X[:j], Z[:j])
+                del pending[:j]
+                t, x, z = self._crossing(k, step, dae, single_int[sigma], sigma, t_prev, x_prev, z_prev,
+                                         ts[j] - t_prev)
+                self.branch_switches.append((float(t), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
+                z, sigma = self._decide(k, step, dae, t, x, z, probe)
+                continue
+            self._accept(dae, k, ts, X, Z)
+            del pending[:len(ts)]
+            t, x, z = ts[-1], X[-1], Z[-1]
+        return x, z, t
+
+    def _accept(self, dae, k, ts, X, Z):
+        if len(ts):
+            self.record(ts, X, np.array([np.array(dae.L_fun(tt, zz)).ravel() for tt, zz in zip(ts, Z)]), k)
+
+    def _integrate(self, k, step, dae, integ, sigma, t, x, z, delta):
+        try:
+            sol = integ(x0=x, z0=z, p=np.concatenate([self.P, [t, delta]]))
+        except RuntimeError as exc:
+            raise self._idas_failure(k, step, dae, sigma, t, x, z, delta, exc) from exc
+        return np.array(sol["xf"]).T, np.array(sol["zf"]).T
+
+    def _crossing(self, k, step, dae, single, sigma, t0, x0, z0, width):
+        """Bisect for the time where c = -D.I leaves the branch sigma; return (t, x, u) there."""
+        lo, hi = 0.0, width
+        x_lo, z_lo = x0, z0
+        for _ in range(60):
+            if hi - lo <= 1e-12 * max(1.0, abs(t0)):
+                break
+            mid = 0.5 * (lo + hi)
+            X, Z = self._integrate(k, step, dae, single, sigma, t0, x0, z0, mid)
+            if sigma * float(dae.c_fun(t0 + mid, Z[-1])) < -self._c_tol(Z[-1]):
+                hi = mid
+            else:
+                lo, x_lo, z_lo = mid, X[-1], Z[-1]
+        return t0 + lo, x_lo, z_lo
+
+    def _idas_failure(self, k, step, dae, sigma, t, x, z, delta, exc):
+        """Locate the last state IDAS reaches before failing, and decide solvability there."""
+        single = dae.integrators[sigma][1]
+        lo, x_lo, z_lo = 0.0, x, z
+        width = delta
+        for _ in range(30):
+            width /= 2
+            try:
+                sol = single(x0=x_lo, z0=z_lo, p=np.concatenate([self.P, [t + lo, width]]))
+            except RuntimeError:
+                continue
+            lo += width
+            x_lo, z_lo = np.array(sol["xf"]).ravel(), np.array(sol["zf"]).ravel()
+        t_f = t + lo
+        if lo > 0:
+            self.record(t_f, x_lo, np.array(dae.L_fun(t_f, z_lo)).reshape(1, 9), k)
+        sol = self.solve(dae, t_f, x_lo, z_lo)
+        if not sol.ok:
+            return self._unsolved(k, step, t_f, x_lo, sol)
+        return self.fail(f"IDAS failed in step {k} ({step.label or 'unnamed'}) on the {_BRANCH_NAMES[sigma]} branch "
+                         f"after t = {float(t_f)!r}, state {x_lo[:8].tolist()}, where freed rates exist "
+                         f"(u = {sol.u.tolist()}; {sol.describe()}): {str(exc).splitlines()[0]}")

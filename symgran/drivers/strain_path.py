@@ -112,13 +112,18 @@ def _step_grid(step, total, samples, t_start):
     return t_start + step.duration * np.arange(1, n_k + 1) / n_k
 
 
-def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out):
-    """PathError naming step, time and state, carrying the history computed so far."""
+def _partial(model, P, T_out, X_out, L_out, S_out):
+    """The trajectory computed so far, from the per-segment output lists."""
     X = np.concatenate(X_out)
     L = np.concatenate(L_out) if L_out else np.zeros((len(X), 9))
-    partial = _post(model, P, np.concatenate(T_out), X[:, :8], L, X[:, 8], X[:, 9], np.concatenate(S_out))
+    return _post(model, P, np.concatenate(T_out), X[:, :8], L, X[:, 8], X[:, 9], np.concatenate(S_out))
+
+
+def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out):
+    """PathError naming step, time and state, carrying the history computed so far."""
     return PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
-                     f"state {state[:8].tolist()}: {str(exc).splitlines()[0]}", partial)
+                     f"state {state[:8].tolist()}: {str(exc).splitlines()[0]}",
+                     _partial(model, P, T_out, X_out, L_out, S_out))
 
 
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,

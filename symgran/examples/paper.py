@@ -1,10 +1,10 @@
-"""The paper's Section 5 examples that are strain-rate controlled: Figs. 1-4.
+"""The paper's Section 5 examples, Figs. 1-5.
 
 Open choices of the paper are parameters here, with these defaults (README):
 Fig. 1 a1 in {0.002, 0.02, 0.2}, normalised time T in seconds; Fig. 2
-b_c in {0.1, 0.2, 0.3}; Figs. 3 and 4 phases of 10 s (about 7.6 strain units at
-gamma_dot0, long enough for steady state), Fig. 4 ramp gamma_dot0 dt = 0.5.
-Figs. 5 and 6 need mixed stress control and the block coupling (not yet).
+b_c in {0.1, 0.2, 0.3}; Figs. 3-5 phases of 10 s (about 7.6 strain units at
+gamma_dot0, long enough for steady state), Fig. 4 ramp gamma_dot0 dt = 0.5,
+Fig. 5 the Fig. 4 path with T11, T22, T33 held and ramp gamma_dot0 dt = 0.75.
 """
 from __future__ import annotations
 
@@ -15,10 +15,11 @@ import casadi as ca
 import numpy as np
 
 from ..calibrate import TABLE5, simple_shear_L, table5_state
-from ..drivers import StrainStep, constant, ramp, run_strain_path
+from ..drivers import PathError, StrainStep, constant, ramp, run_strain_path
+from ..drivers.mixed import run_mixed_path
 from ..runtime.model import Model
 
-__all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "FIGURES", "run_figure"]
+__all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "fig5", "FIGURES", "run_figure"]
 
 GAMMA_DOT0 = TABLE5["gamma_dot0"]
 
@@ -53,15 +54,26 @@ def fig3(model: Model, phase=10.0, samples=4000):
     return {"jump": run_strain_path(model, table5_state(mirror=True), steps, samples=samples)}
 
 
-def fig4(model: Model, phase=10.0, ramp_strain=0.5, samples=4000):
-    """-g0 -> 0 -> linear ramp to g0 over g0 dt = ramp_strain -> g0."""
+def _reversal_steps(phase, ramp_strain):
+    """-g0 for ``phase`` -> 0 for ``phase`` -> linear ramp to g0 over g0 dt = ramp_strain -> g0 for ``phase``."""
     g0 = GAMMA_DOT0
     dt = ramp_strain / g0
-    steps = [StrainStep(phase, constant(simple_shear_L(-g0)), "-g0"),
-             StrainStep(phase, constant(np.zeros(9)), "0"),
-             StrainStep(dt, ramp(np.zeros(9), simple_shear_L(g0), 2 * phase, dt), "ramp"),
-             StrainStep(phase, constant(simple_shear_L(g0)), "+g0")]
-    return {"ramp": run_strain_path(model, table5_state(mirror=True), steps, samples=samples)}
+    return [StrainStep(phase, constant(simple_shear_L(-g0)), "-g0"),
+            StrainStep(phase, constant(np.zeros(9)), "0"),
+            StrainStep(dt, ramp(np.zeros(9), simple_shear_L(g0), 2 * phase, dt), "ramp"),
+            StrainStep(phase, constant(simple_shear_L(g0)), "+g0")]
+
+
+def fig4(model: Model, phase=10.0, ramp_strain=0.5, samples=4000):
+    """-g0 -> 0 -> linear ramp to g0 over g0 dt = ramp_strain -> g0, at constant volume."""
+    return {"ramp": run_strain_path(model, table5_state(mirror=True), _reversal_steps(phase, ramp_strain),
+                                    samples=samples)}
+
+
+def fig5(model: Model, phase=10.0, ramp_strain=0.75, samples=4000):
+    """The Fig. 4 path with T11, T22, T33 held at their initial values (76): D11, D22, D33 are solved."""
+    return {"ramp": run_mixed_path(model, table5_state(mirror=True), _reversal_steps(phase, ramp_strain),
+                                   held=("T11", "T22", "T33"), samples=samples)}
 
 
 def _write_trajectories(path, curves, curve_name):
@@ -103,19 +115,26 @@ def _plot(fig, curves, png, G_s):
     plt.close(f)
 
 
-FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"), "fig4": (fig4, "curve")}
+FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"), "fig4": (fig4, "curve"),
+           "fig5": (fig5, "curve")}
 
 
 def run_figure(fig, out_dir, model_name="granular", plots=True):
     if fig not in FIGURES:
-        raise ValueError(f"{fig}: not available; available: {', '.join(FIGURES)} (fig5, fig6 need mixed control "
-                         "and the block coupling, not yet implemented)")
+        raise ValueError(f"{fig}: not available; available: {', '.join(FIGURES)} (fig6 needs the block coupling, "
+                         "not yet implemented)")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     model = Model(model_name)
     fn, curve_name = FIGURES[fig]
-    curves = fn(model)
     csv_path = out_dir / f"{fig}.csv"
+    try:
+        curves = fn(model)
+    except PathError as exc:
+        if exc.partial is not None:
+            exc.partial.write_csv(csv_path)
+            exc.written = [csv_path]
+        raise
     if fig == "fig2":
         with open(csv_path, "w", newline="") as fh:
             w = csv.writer(fh)

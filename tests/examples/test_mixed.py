@@ -23,8 +23,9 @@ def test_freed_rates_agree_with_77(model, P, case):
     x = {"dense": state(b=(1.0001, 0.99995, 0.005, 0, 0), phi_s=0.615), "reversed": table5_state(mirror=True),
          "sheared more": state(b=(1.0003, 0.99985, 0.012, 0, 0), phi_s=0.62)}[case]
     Lp = simple_shear_L(rate)
-    u, ok, res = solve_rates(model, x, Lp, p=P)
-    assert ok and res < 1e-9 * 1e4
+    sol = solve_rates(model, x, Lp, p=P)
+    assert sol.ok and sol.residual < 1e-9 * 1e4
+    u = sol.u
     DI = u.sum()
     L = Lp + np.diag(u).ravel()
     out = model.outputs(x, L, P)
@@ -37,7 +38,7 @@ def test_freed_rates_agree_with_77(model, P, case):
 
 def test_77_check_fails_for_a_wrong_pairing(model, P):
     x = table5_state(mirror=True)
-    u, ok, _ = solve_rates(model, x, simple_shear_L(0.758618), held=("T11", "T22"), p=P)   # T33 not held
+    u = solve_rates(model, x, simple_shear_L(0.758618), held=("T11", "T22"), p=P).u   # T33 not held
     out = model.outputs(x, simple_shear_L(0.758618) + np.diag([u[0], u[1], 0]).ravel(), P)
     D11, _ = paper_77(x, 0.758618, out["Gamma"], u.sum())
     assert abs((u[0] - u.sum() / 3) - D11) > 1e-6
@@ -66,5 +67,5 @@ def test_constant_normal_stress_shear_from_steady_state(model, P):
 
 
 def test_unknown_held_quantity_is_named(model):
-    with pytest.raises(ValueError, match="held quantity 'sigma' is not one of T11"):
+    with pytest.raises(ValueError, match="held quantity 'sigma' is not one of T11.*or 'p'"):
         run_mixed_path(model, table5_state(), [StrainStep(1.0, constant(np.zeros(9)))], held=("sigma",))

@@ -1,4 +1,4 @@
-"""The paper's strain-controlled examples (Figs. 1-4): the features it describes, in numbers."""
+"""The paper's examples (Figs. 1-5): the features it describes, in numbers."""
 import csv
 import subprocess
 import sys
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from symgran.drivers import CSV_COLUMNS, PathError, StrainStep, constant, run_strain_path
-from symgran.examples.paper import GAMMA_DOT0, fig1, fig2, fig3, fig4
+from symgran.examples.paper import GAMMA_DOT0, fig1, fig2, fig3, fig4, fig5
 from tests.conftest import simple_shear_L, table5_state
 
 
@@ -24,6 +24,11 @@ def f3(model):
 @pytest.fixture(scope="module")
 def f4(model):
     return fig4(model, samples=3000)["ramp"]
+
+
+@pytest.fixture(scope="module")
+def f5(model):
+    return fig5(model, samples=3000)["ramp"]
 
 
 def test_fig1_p_zero_on_expansion_phi_rises_then_constant(f1):
@@ -77,7 +82,27 @@ def test_fig4_pressure_drop_and_recovery(f4):
     assert abs(f4.columns["p"][-1] / p0 - 1) < 0.01
 
 
-@pytest.mark.parametrize("fixture", ["f3", "f4"])
+def test_fig5_peak_phi_and_constant_normal_stresses(f5):
+    assert 0.605 <= f5.x[:, 7].max() <= 0.615
+    for name in ("T11", "T22", "T33"):
+        T = f5.columns[name]
+        assert np.max(np.abs(T / T[0] - 1)) < 1e-8, name
+    # not isochoric: compaction during the ramp, then dilation back to the steady state
+    ramp = f5.step_index == 2
+    assert f5.J[ramp].min() < f5.J[0] - 1e-4
+    assert abs(f5.x[-1, 7] - f5.x[0, 7]) < 1e-4
+
+
+def test_fig5_peak_phi_rises_with_a4(model):
+    """(28): a4 is the compaction-rate term that the paper calibrates on this peak (Section 5.4.2)."""
+    from symgran.drivers.mixed import run_mixed_path
+    from symgran.examples.paper import _reversal_steps
+    peaks = [run_mixed_path(model, table5_state(mirror=True), _reversal_steps(10.0, 0.75),
+                            p=model.parameters(a4=a4), samples=600).x[:, 7].max() for a4 in (0.0, 300.0, 600.0)]
+    assert peaks[0] < peaks[1] - 5e-4 and peaks[1] < peaks[2] - 5e-4
+
+
+@pytest.mark.parametrize("fixture", ["f3", "f4", "f5"])
 def test_checks_along_every_run(request, fixture):
     worst = request.getfixturevalue(fixture).worst()
     assert worst["min_dissipation"] >= -1e-9
@@ -124,6 +149,6 @@ def test_cli_writes_csv_and_png(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "fig3.csv").stat().st_size > 1000
     assert (tmp_path / "fig3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    r = subprocess.run([sys.executable, "-m", "symgran", "paper", "fig5", "--out", str(tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "symgran", "paper", "fig6", "--out", str(tmp_path)],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "not yet implemented" in r.stderr

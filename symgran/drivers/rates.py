@@ -1,0 +1,276 @@
+"""The freed rates of mixed control at one state, and whether any exist.
+
+Holding stress components T_h frees rates u along directions E_k:
+L = L_prescribed + sum_k u_k E_k.  The u solve the held-stress rate condition
+
+    F(u) = (dT_h/dx)(x) f(x, L(u)) = 0.                                   (i)
+
+Solvability.  f depends on the volumetric rate D.I only through the elastic
+rates (linear) and through the Macaulay bracket <-D.I> of (28) (compaction):
+with D' and the spin fixed, f -- and so F -- is affine in c = -D.I on each
+side of c = 0, with a kink there.  (``check_piecewise_affine`` tests this on
+the generated code at the state in hand, along the isotropic shift
+L + s I/3; it is not assumed.)  On each branch -- compaction c >= 0,
+dilation c <= 0 -- the branch's affine extension
+
+    F_sigma(L) = F(L_0) + c sigma (F(L_sigma) - F(L_0)) / h,
+
+with L_0 and L_sigma the isotropic shifts of L to c = 0 and c = sigma h, is
+smooth and equals F on its branch, so the branch root is found by Newton, and
+a root counts only if its c lies on its branch.  If neither branch has one,
+no velocity gradient satisfies the held stresses.
+
+For held normal stresses of the granular model the pressure rate reduces, by
+(4), (6), (7) and (13), to p_dot = (p/eps_v) r(c) with
+r(c) = c - (1 - eps_v) phi_s_dot/phi_s: (77) of the paper.  At c = 0,
+r0 = (1 - eps_v)(D_d X/(G_s k_s + X p) - a3 Gamma eps_v <phi_c - phi_s>), and
+its compaction slope is
+s+ = 1 - (1 - eps_v) exp(-a1 phi_s/(phi_J - phi_s)) - a4 Gamma eps_v (1 - eps_v)
+<phi_c - phi_s>, the denominator of (79) (ERRATA: with the factor 1 - eps_v).
+With r0 < 0 (phi_s pulled up towards phi_c at constant volume, so p would
+drop) a root needs compaction, and it exists only while s+ > 0; as s+ -> 0
+the compaction rate it needs grows without bound.  Here r0 and s+ are not
+typed: they are the pressure rate and its one-sided slopes along c from the
+generated code, at the D' of the compaction root, in units of the dilation
+slope; a test compares them with these formulas.  The decision itself is the
+branch solves, not these numbers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["STRESS_INDEX", "FreeDirections", "RateSolution", "solve_rates", "check_piecewise_affine"]
+
+STRESS_INDEX = {"T11": (0, 0), "T22": (1, 1), "T33": (2, 2), "T12": (0, 1), "T13": (0, 2), "T23": (1, 2)}
+
+SOLVED, NO_SOLUTION, NEWTON_FAILED = "solved", "no velocity gradient", "newton failed"
+
+
+def sym_direction(i, j):
+    """E = sym(e_i (x) e_j), row-major: the symmetric rate D_ij freed by holding T_ij."""
+    E = np.zeros((3, 3))
+    E[i, j] += 0.5
+    E[j, i] += 0.5
+    return E.reshape(9)
+
+
+@dataclass(frozen=True)
+class FreeDirections:
+    """Held quantities, the stress-rate rows that hold them, and the directions they free.
+
+    ``weights`` (one row of stress weights per held quantity) and ``E`` (one
+    row-major 3x3 direction per held quantity).  Holding T_ij frees D_ij; holding
+    ``p`` (= -(T11 + T22 + T33)/3) frees the volumetric rate along I/3.
+    """
+
+    names: tuple
+    weights: np.ndarray      # (k, 6) over STRESS_NAMES
+    E: np.ndarray            # (k, 9)
+
+    @classmethod
+    def for_held(cls, held, stress_names, directions=None):
+        held = tuple(held)
+        if not held:
+            raise ValueError("no held quantity: a mixed path needs at least one held stress or 'p'")
+        if len(set(held)) != len(held):
+            raise ValueError(f"held quantities {held} name one quantity twice")
+        W = np.zeros((len(held), len(stress_names)))
+        E = np.zeros((len(held), 9))
+        for k, h in enumerate(held):
+            if h == "p":
+                W[k, [stress_names.index(n) for n in ("T11", "T22", "T33")]] = -1.0 / 3.0
+                E[k] = np.eye(3).reshape(9) / 3.0
+            elif h in STRESS_INDEX:
+                W[k, stress_names.index(h)] = 1.0
+                E[k] = sym_direction(*STRESS_INDEX[h])
+            else:
+                raise ValueError(f"held quantity {h!r} is not one of {', '.join(STRESS_INDEX)} or 'p'")
+        if "p" in held and any(h in ("T11", "T22", "T33") for h in held):
+            raise ValueError("'p' and a normal stress cannot both be held with the default directions; "
+                             "give explicit free directions")
+        if directions is not None:
+            E = np.asarray(directions, dtype=float).reshape(len(held), 9)
+        if np.linalg.matrix_rank(E) < len(held):
+            raise ValueError(f"free directions for {held} are linearly dependent; one unknown rate per held "
+                             "quantity needs independent directions")
+        return cls(held, W, E)
+
+    def trace_weights(self):
+        """w_k = tr E_k: how each unknown rate changes D.I."""
+        return self.E[:, [0, 4, 8]].sum(axis=1)
+
+
+@dataclass
+class RateSolution:
+    """Freed rates at one state; ``status`` says whether they exist, or whether Newton failed."""
+
+    status: str
+    u: np.ndarray | None
+    residual: float
+    solutions: list = field(default_factory=list)
+    branches: dict = field(default_factory=dict)
+    condition: dict = field(default_factory=dict)
+
+    @property
+    def ok(self):
+        return self.status == SOLVED
+
+    def describe(self):
+        c = self.condition
+        parts = []
+        if "r0" in c:
+            parts.append(f"volumetric residual at D.I = 0: r0 = {c['r0']:.6g} 1/s")
+            parts.append(f"compaction slope s+ = {c['slope_compaction']:.6g}, dilation slope s- = "
+                         f"{c['slope_dilation']:.6g}")
+            if c["r0"] < 0 and c["slope_compaction"] <= 0:
+                parts.append("r0 < 0 needs compaction (D.I < 0), but compaction makes r more negative (s+ <= 0): "
+                             "with phi_c > phi_s and large Gamma, phi_s rises faster than compaction compresses "
+                             "the particles")
+            elif c["r0"] > 0 and c["slope_dilation"] <= 0:
+                parts.append("r0 > 0 needs dilation (D.I > 0), but the dilation slope is <= 0")
+        for name, b in self.branches.items():
+            parts.append(f"{name} branch: " + ("Newton did not converge" if not b["converged"] else
+                                               f"root at D.I = {-b['c']:.6g} 1/s ({'valid' if b['valid'] else 'off its branch'})"))
+        return "; ".join(parts)
+
+
+def check_piecewise_affine(residual_c, c_scale, rtol=1e-7):
+    """True if r(c) is affine on each side of 0: second differences vanish relative to the values."""
+    h = c_scale
+    for s in (1.0, -1.0):
+        r0, r1, r2 = residual_c(0.0), residual_c(s * h), residual_c(2 * s * h)
+        scale = max(np.max(np.abs(r0)), np.max(np.abs(r1)), np.max(np.abs(r2)), 1e-300)
+        if np.max(np.abs(r2 - 2 * r1 + r0)) > rtol * scale:
+            return False
+    return True
+
+
+def _newton(fun, z0, tol_f, max_iter=50):
+    """Damped Newton on a small system; ``fun(z)`` returns (F, dF/dz).  Returns (z, converged)."""
+    z = np.array(z0, dtype=float)
+    F, J = fun(z)
+    for _ in range(max_iter):
+        if np.max(np.abs(F)) <= tol_f:
+            return z, True
+        try:
+            step = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            return z, False
+        lam = 1.0
+        while lam > 1e-6:
+            Fn, Jn = fun(z + lam * step)
+            if np.all(np.isfinite(Fn)) and np.max(np.abs(Fn)) < np.max(np.abs(F)) * (1 - 1e-4 * lam) + tol_f:
+                break
+            lam /= 2
+        else:
+            return z, False
+        z, F, J = z + lam * step, Fn, Jn
+    return z, bool(np.max(np.abs(F)) <= tol_f)
+
+
+def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_guess=None, directions=None,
+                target_rate=None, tol=1e-12) -> RateSolution:
+    """Freed rates u at state x: (i) on the held rows, decided branch by branch.
+
+    ``target_rate`` is the rate of the held targets (default 0: held constant).
+
+    Never raises on a failed solve: the status is ``solved``, ``no velocity
+    gradient`` (each branch's root, if any, is off its branch) or ``newton
+    failed`` (a branch solve did not converge, so nothing is decided).
+    """
+    P = model.parameters() if p is None else model.check_parameters(p)
+    x = np.asarray(x, dtype=float).reshape(8)
+    L_prescribed = np.asarray(L_prescribed, dtype=float).reshape(9)
+    fd = FreeDirections.for_held(held, model.stress_names, directions)
+    k = len(fd.names)
+    _, dT = model.numpy.stress_jac(x, P)
+    dTh = fd.weights @ dT                                         # (k, 8)
+    # rows in units of 1/s: stress rates over the held stresses' magnitude
+    row_scale = max(float(np.max(np.abs(fd.weights @ model.numpy.stress(x, P)))), 1e-300)
+    rate_scale = max(np.max(np.abs(L_prescribed)), 1e-3)
+    rate0 = np.zeros(k) if target_rate is None else np.asarray(target_rate, dtype=float).reshape(k)
+    I3 = np.eye(3).reshape(9)
+
+    def L_of(u):
+        return L_prescribed + fd.E.T @ u
+
+    def F_L(L):
+        """(i) at L and its L-Jacobian, from the generated rhs_jac (kink convention: README)."""
+        f, _, dfdL = model.numpy.rhs_jac(x, L, P)
+        return (dTh @ f - rate0) / row_scale, dTh @ dfdL / row_scale
+
+    def F(u):
+        Fv, J = F_L(L_of(u))
+        return Fv, J @ fd.E.T
+
+    def residual(u):
+        return float(np.max(np.abs(F(u)[0]))) * row_scale
+
+    tol_f = tol * rate_scale
+    w = fd.trace_weights()
+    u0 = np.zeros(k) if u_guess is None else np.asarray(u_guess, dtype=float).reshape(k)
+
+    def smooth_solve(condition=None):
+        u, ok = _newton(F, u0, tol_f)
+        return RateSolution(SOLVED if ok else NEWTON_FAILED, u if ok else None, residual(u) if ok else float("nan"),
+                            [u] if ok else [], condition=condition or {})
+
+    if np.allclose(w, 0.0):
+        return smooth_solve()         # no volumetric freedom: the kink at D.I = 0 is fixed by the prescription
+
+    def c_of(L):
+        return -(L[0] + L[4] + L[8])
+
+    def shifted(L, c):
+        """L with the same D' and spin and D.I = -c (an isotropic shift)."""
+        return L + (c_of(L) - c) / 3.0 * I3
+
+    L_guess = L_of(u0)
+    if not check_piecewise_affine(lambda c: F_L(shifted(L_guess, c))[0], max(abs(c_of(L_guess)), rate_scale)):
+        return smooth_solve({"piecewise_affine": False})
+
+    h = rate_scale
+    dc_du = -w                                            # c = -D.I
+    dL0_du = fd.E.T + np.outer(I3, dc_du) / 3.0           # L0 = L + c I/3 (and Ls = L0 - sigma h I/3)
+
+    def extension(u, sigma):
+        """The branch's affine extension in c at fixed D': equal to F on the branch, smooth across it."""
+        L = L_of(u)
+        c = c_of(L)
+        F0, J0 = F_L(shifted(L, 0.0))
+        Fs, Js = F_L(shifted(L, sigma * h))
+        value = F0 + c * sigma * (Fs - F0) / h
+        jac = J0 @ dL0_du + sigma / h * (np.outer(Fs - F0, dc_du) + c * (Js - J0) @ dL0_du)
+        return value, jac
+
+    branches, roots = {}, []
+    for name, sigma in (("compaction", 1.0), ("dilation", -1.0)):
+        u, ok = _newton(lambda u, sigma=sigma: extension(u, sigma), u0, tol_f)
+        c = c_of(L_of(u))
+        valid = ok and sigma * c >= -tol_f
+        branches[name] = {"converged": ok, "c": float(c), "valid": bool(valid), "u": u}
+        if valid:
+            roots.append(u)
+
+    # the condition: the pressure rate along c at the D' of the compaction root, in units of its
+    # dilation slope, so that r0 is in 1/s and s+ is (79)'s denominator for held normal stresses
+    u_ref = branches["compaction"]["u"] if branches["compaction"]["converged"] else u0
+    L0 = shifted(L_of(u_ref), 0.0)
+    pdot_rows = -np.sum(dT[[model.stress_names.index(n) for n in ("T11", "T22", "T33")]], axis=0) / 3.0
+
+    def pdot(c):
+        return float(pdot_rows @ model.numpy.rhs(x, shifted(L0, c), P))
+
+    g0 = pdot(0.0)
+    s_minus = (g0 - pdot(-h)) / h
+    s_plus = (pdot(h) - g0) / h
+    condition = {"piecewise_affine": True, "r0": float(g0 / s_minus), "slope_compaction": float(s_plus / s_minus),
+                 "slope_dilation": 1.0, "L_at_zero_volume_change": L0}
+
+    if roots:
+        u = min(roots, key=lambda r: np.linalg.norm(r - u0))
+        return RateSolution(SOLVED, u, residual(u), roots, branches, condition)
+    status = NO_SOLUTION if all(b["converged"] for b in branches.values()) else NEWTON_FAILED
+    return RateSolution(status, None, float("nan"), [], branches, condition)

@@ -1,0 +1,107 @@
+"""Solvability of mixed control: decided branch by branch, reported as such, compared with (79)."""
+import numpy as np
+import pytest
+from scipy import optimize
+
+import symgran.drivers.rates as rates
+from symgran.drivers import PathError, StrainStep, constant
+from symgran.drivers.mixed import run_mixed_path
+from symgran.drivers.rates import NEWTON_FAILED, NO_SOLUTION, solve_rates
+from tests.conftest import simple_shear_L, state
+
+G0 = 0.758618
+# The Fig. 5 path's state after 10 s at -g0 and 10 s at L = 0 (an input here, not an expected value):
+# phi_s = 0.6 < phi_c near phi_J once shearing restarts, eps_v = 6.1e-3, on the yield surface.
+AFTER_HOLD = np.array([0.993885308422459, 1.0000709036832283, 0.9999858206004228, 0.9999858205564549,
+                       -0.006522548102853887, 0.0, 0.0, 0.6000008315326982])
+
+
+def paper_79(model, x, L, P):
+    """r0 and the (79) denominator s+, typed here only as the test's independent reference."""
+    o = model.outputs(x, L, P)
+    names = model.parameter_names
+    a1, a2, a3, a4, phi_J, G_s = (P[names.index(n)] for n in ("a1", "a2", "a3", "a4", "phi_J", "G_s"))
+    k_s = float(model.law("k_s"))
+    eps, phi, Gam, phic, p = o["eps_v"], x[7], o["Gamma"], o["phi_c"], o["p"]
+    X = a2 / np.sqrt(max(eps, P[names.index("eps_v_floor")])) * max(phi - phic, 0.0)
+    r0 = (1 - eps) * (o["D_d"] * X / (G_s * k_s + X * p) - a3 * Gam * eps * max(phic - phi, 0.0))
+    s_plus = 1 - (1 - eps) * np.exp(-a1 * phi / (phi_J - phi)) - a4 * Gam * eps * (1 - eps) * max(phic - phi, 0.0)
+    return r0, s_plus
+
+
+@pytest.mark.parametrize("x, rate", [(AFTER_HOLD, 0.01 * G0), (AFTER_HOLD, 0.05 * G0), (AFTER_HOLD, 0.1 * G0),
+                                     (state(b=(1.0003, 0.99985, 0.012, 0, 0), phi_s=0.62), G0)],
+                         ids=["below phi_c, mild", "below phi_c, near the fold", "below phi_c, past it", "bulking"])
+def test_volumetric_condition_is_79(model, P, x, rate):
+    sol = solve_rates(model, x, simple_shear_L(rate), p=P)
+    r0, s_plus = paper_79(model, x, sol.condition["L_at_zero_volume_change"], P)
+    assert sol.condition["r0"] == pytest.approx(r0, rel=1e-6)
+    assert sol.condition["slope_compaction"] == pytest.approx(s_plus, rel=1e-6)
+
+
+def test_condition_check_fails_without_the_1_minus_eps_v_factor(model, P):
+    """ERRATA (79): the printed denominator (no factor 1 - eps_v on the a4 term) is not what the tensor law gives."""
+    x = AFTER_HOLD
+    sol = solve_rates(model, x, simple_shear_L(0.05 * G0), p=P)
+    o = model.outputs(x, sol.condition["L_at_zero_volume_change"], P)
+    eps, phi = o["eps_v"], x[7]
+    printed = 1 - (1 - eps) * np.exp(-0.02 * phi / (0.64 - phi)) - 300 * o["Gamma"] * eps * max(o["phi_c"] - phi, 0)
+    assert abs(sol.condition["slope_compaction"] - printed) > 1e-5
+
+
+def test_an_unsolvable_state_is_decided(model, P):
+    Lp = simple_shear_L(0.1 * G0)
+    sol = solve_rates(model, AFTER_HOLD, Lp, p=P)
+    assert sol.status == NO_SOLUTION and sol.u is None
+    assert sol.condition["r0"] < 0 and sol.condition["slope_compaction"] < 0
+    for b in sol.branches.values():
+        assert b["converged"] and not b["valid"]
+    assert "phi_s rises faster than compaction compresses" in sol.describe()
+    # independent: a general-purpose root finder from many starts finds no root either
+    _, dT = model.numpy.stress_jac(AFTER_HOLD, P)
+    scale = 98.4
+
+    def residual(u):
+        return dT[:3] @ model.numpy.rhs(AFTER_HOLD, Lp + np.diag(u).ravel(), P) / scale
+
+    rng = np.random.default_rng(0)
+    best = min(np.max(np.abs(residual(optimize.root(residual, u0, method="hybr").x)))
+               for u0 in rng.normal(scale=0.3, size=(20, 3)))
+    assert best > 1e-6
+
+
+def test_a_hard_but_solvable_state_is_solved(model, P):
+    """Near the fold (s+ = 0.05): a large compaction rate, on the compaction branch, and a true root."""
+    Lp = simple_shear_L(0.05 * G0)
+    sol = solve_rates(model, AFTER_HOLD, Lp, p=P)
+    assert sol.ok and 0 < sol.condition["slope_compaction"] < 0.1
+    L = Lp + np.diag(sol.u).ravel()
+    c = -(sol.u.sum())
+    assert c > 0.1
+    assert c == pytest.approx(-sol.condition["r0"] / sol.condition["slope_compaction"], rel=1e-8)
+    _, dT = model.numpy.stress_jac(AFTER_HOLD, P)
+    assert np.max(np.abs(dT[:3] @ model.numpy.rhs(AFTER_HOLD, L, P))) < 1e-9 * 98.4
+
+
+def test_a_newton_failure_is_not_called_unsolvable(model, P, monkeypatch):
+    monkeypatch.setattr(rates, "_newton", lambda fun, z0, tol_f, max_iter=50: (np.asarray(z0, float), False))
+    sol = solve_rates(model, AFTER_HOLD, simple_shear_L(0.1 * G0), p=P)
+    assert sol.status == NEWTON_FAILED
+    with pytest.raises(PathError) as err:
+        run_mixed_path(model, AFTER_HOLD, [StrainStep(1.0, constant(simple_shear_L(0.1 * G0)), "shear")])
+    assert "did not converge" in str(err.value) and "solvability not decided" in str(err.value)
+    assert "no velocity gradient" not in str(err.value)
+
+
+def test_the_run_stops_when_no_velocity_gradient_exists_and_keeps_the_history(model, P):
+    steps = [StrainStep(1.0, constant(np.zeros(9)), "hold"),
+             StrainStep(1.0, constant(simple_shear_L(0.1 * G0)), "jump")]
+    with pytest.raises(PathError) as err:
+        run_mixed_path(model, AFTER_HOLD, steps, samples=100)
+    msg = str(err.value)
+    assert msg.startswith("no velocity gradient satisfies the held T11, T22, T33 in step 1 (jump) at t = 1.0")
+    assert "state [0.99388" in msg and "compaction slope s+ = -0.08" in msg
+    partial = err.value.partial
+    assert partial.t[-1] == pytest.approx(1.0) and len(partial.t) >= 50
+    T = partial.columns["T11"]
+    assert np.max(np.abs(T / T[0] - 1)) < 1e-8
