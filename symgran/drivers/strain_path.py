@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.model import Model, load_generated_module
+from .coupling import L_INDEX, Coupling
 
 __all__ = ["StrainStep", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "CSV_COLUMNS"]
 
@@ -57,6 +58,7 @@ class Trajectory:
     gamma: np.ndarray
     step_index: np.ndarray
     columns: dict = field(default_factory=dict)
+    extra_columns: tuple = ()      # written after CSV_COLUMNS, e.g. a coupling's u, udot
 
     def column(self, name):
         return self.columns[name]
@@ -69,13 +71,14 @@ class Trajectory:
                 "mass_balance_rel_drift": float(np.max(np.abs(mass / mass[0] - 1)))}
 
     def write_csv(self, path, curve=None, curve_name="curve", mode="w", header=True):
-        cols = ([curve_name] if curve is not None else []) + list(CSV_COLUMNS)
+        names = list(CSV_COLUMNS) + list(self.extra_columns)
+        cols = ([curve_name] if curve is not None else []) + names
         with open(path, mode, newline="") as fh:
             w = csv.writer(fh)
             if header:
                 w.writerow(cols)
             for k in range(len(self.t)):
-                row = ([curve] if curve is not None else []) + [repr(float(self.columns[c][k])) for c in CSV_COLUMNS]
+                row = ([curve] if curve is not None else []) + [repr(float(self.columns[c][k])) for c in names]
                 w.writerow(row)
 
 
@@ -87,7 +90,7 @@ class PathError(RuntimeError):
         self.partial = partial
 
 
-def _post(model: Model, P, t, X, L, J, gamma, steps):
+def _post(model: Model, P, t, X, L, J, gamma, steps, extra=None):
     n = model.numpy
     T = n.stress(X, P)
     out = n.outputs(X, L, P)
@@ -103,7 +106,8 @@ def _post(model: Model, P, t, X, L, J, gamma, steps):
         cols[name] = out[:, k]
     cols["J"], cols["gamma"] = J, gamma
     cols["dissipation"] = en[:, 2]
-    return Trajectory(t, X, L, J, gamma, steps, cols)
+    cols.update(extra or {})
+    return Trajectory(t, X, L, J, gamma, steps, cols, tuple(extra or ()))
 
 
 def _step_grid(step, total, samples, t_start):
@@ -112,60 +116,84 @@ def _step_grid(step, total, samples, t_start):
     return t_start + step.duration * np.arange(1, n_k + 1) / n_k
 
 
-def _partial(model, P, T_out, X_out, L_out, S_out):
-    """The trajectory computed so far, from the per-segment output lists."""
+def _partial(model, P, T_out, X_out, L_out, S_out, extra_names=()):
+    """The trajectory computed so far, from the per-segment output lists (state columns 10... are extras)."""
     X = np.concatenate(X_out)
     L = np.concatenate(L_out) if L_out else np.zeros((len(X), 9))
-    return _post(model, P, np.concatenate(T_out), X[:, :8], L, X[:, 8], X[:, 9], np.concatenate(S_out))
+    extra = {name: X[:, 10 + i] for i, name in enumerate(extra_names)}
+    return _post(model, P, np.concatenate(T_out), X[:, :8], L, X[:, 8], X[:, 9], np.concatenate(S_out), extra)
 
 
-def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out):
+def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out, extra_names=()):
     """PathError naming step, time and state, carrying the history computed so far."""
     return PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
                      f"state {state[:8].tolist()}: {str(exc).splitlines()[0]}",
-                     _partial(model, P, T_out, X_out, L_out, S_out))
+                     _partial(model, P, T_out, X_out, L_out, S_out, extra_names))
+
+
+def _coupled_L(cas, step, ts, xs, ps, coupling):
+    """The step's L with the coupling's components set from its states."""
+    L = [ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)]
+    if coupling is None:
+        return ca.vertcat(*L), []
+    y = xs[10:10 + len(coupling.names)]
+    for name, value in coupling.L(y, ts).items():
+        if name not in L_INDEX:
+            raise ValueError(f"coupling sets {name!r}, which is not one of {', '.join(L_INDEX)}")
+        L[L_INDEX[name]] = value
+    T = cas.stress_expr(xs[:8], ps)
+    Td = {n: T[i] for i, n in enumerate(("T11", "T22", "T33", "T12", "T13", "T23"))}
+    Td["p"] = -(T[0] + T[1] + T[2]) / 3
+    Lv = ca.vertcat(*L)
+    dy = coupling.rhs(y, Td, ts)
+    dissipation = cas.energetics_expr(xs[:8], Lv, ps)[2]
+    return Lv, [ca.vertcat(*dy), dissipation]
 
 
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
-                    max_num_steps=200_000) -> Trajectory:
+                    max_num_steps=200_000, coupling: Coupling | None = None) -> Trajectory:
     """Integrate the steps in turn; ``samples`` output points spread over the whole path.
 
-    A failed integration raises :class:`PathError` naming the step, the time and
-    the state, with the trajectory computed so far in ``.partial``.
+    With a :class:`Coupling`, its states are integrated alongside and set the
+    L components it names (overriding the steps'); the columns add its states
+    and ``dissipated`` = ∫D dt [J/m^3].  A failed integration raises
+    :class:`PathError` naming the step, the time and the state, with the
+    trajectory computed so far in ``.partial``.
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
     cas = load_generated_module(model.name, "casadi", model.directory)
     total = sum(s.duration for s in steps)
-    xs = ca.SX.sym("x", 10)
+    n_extra = 0 if coupling is None else len(coupling.names) + 1
+    extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
+    xs = ca.SX.sym("x", 10 + n_extra)
     ps = ca.SX.sym("p", len(P))
     ts = ca.SX.sym("t")
-    T_out, X_out, L_out, S_out = [np.array([t0])], [np.concatenate([x0, [1.0, 0.0]])[None]], [], [np.array([0])]
+    state = np.concatenate([x0, [1.0, 0.0], [] if coupling is None else [*coupling.y0, 0.0]])
+    T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
     t_start = t0
-    state = np.concatenate([x0, [1.0, 0.0]])
     for k, step in enumerate(steps):
-        Lexpr = ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)])
+        Lexpr, extra_rates = _coupled_L(cas, step, ts, xs, ps, coupling)
         f = cas.rhs_expr(xs[:8], Lexpr, ps)
-        ode = ca.vertcat(f, xs[8] * (Lexpr[0] + Lexpr[4] + Lexpr[8]), Lexpr[1])
+        ode = ca.vertcat(f, xs[8] * (Lexpr[0] + Lexpr[4] + Lexpr[8]), Lexpr[1], *extra_rates)
         grid = _step_grid(step, total, samples, t_start)
         integ = ca.integrator(f"step{k}", "cvodes", {"x": xs, "p": ps, "t": ts, "ode": ode}, t_start, grid,
                               {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)})
-        Lfun = ca.Function("Lt", [ts], [Lexpr])
+        Lfun = ca.Function("Lt", [ts, xs], [Lexpr])
         if k == 0:
-            L_out.append(np.array(Lfun(t_start)).reshape(1, 9))
+            L_out.append(np.array(Lfun(t_start, state)).reshape(1, 9))
         try:
             sol = np.array(integ(x0=state, p=P)["xf"]).T
         except RuntimeError as exc:
-            raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out) from exc
+            raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
+                           extra_names) from exc
         T_out.append(grid)
         X_out.append(sol)
-        L_out.append(np.array(Lfun(grid.reshape(1, -1))).T.reshape(-1, 9))
+        L_out.append(np.array(Lfun(grid.reshape(1, -1), sol.T)).T.reshape(-1, 9))
         S_out.append(np.full(len(grid), k))
         state = sol[-1]
         t_start = grid[-1]
-    X = np.concatenate(X_out)
-    traj = _post(model, P, np.concatenate(T_out), X[:, :8], np.concatenate(L_out), X[:, 8], X[:, 9],
-                 np.concatenate(S_out))
+    traj = _partial(model, P, T_out, X_out, L_out, S_out, extra_names)
     bad = ~np.all(np.isfinite(traj.x), axis=1)
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])

@@ -1,10 +1,11 @@
-"""The paper's Section 5 examples, Figs. 1-5.
+"""The paper's Section 5 examples, Figs. 1-6.
 
 Open choices of the paper are parameters here, with these defaults (README):
 Fig. 1 a1 in {0.002, 0.02, 0.2}, normalised time T in seconds; Fig. 2
 b_c in {0.1, 0.2, 0.3}; Figs. 3-5 phases of 10 s (about 7.6 strain units at
 gamma_dot0, long enough for steady state), Fig. 4 ramp gamma_dot0 dt = 0.5,
-Fig. 5 the Fig. 4 path with T11, T22, T33 held and ramp gamma_dot0 dt = 0.75.
+Fig. 5 the Fig. 4 path with T11, T22, T33 held and ramp gamma_dot0 dt = 0.75;
+Fig. 6 the sliding block (82)-(84) for 1 s from Table 5 as printed.
 """
 from __future__ import annotations
 
@@ -16,10 +17,11 @@ import numpy as np
 
 from ..calibrate import TABLE5, simple_shear_L, table5_state
 from ..drivers import PathError, StrainStep, constant, ramp, run_strain_path
+from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
 from ..runtime.model import Model
 
-__all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "fig5", "FIGURES", "run_figure"]
+__all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "FIGURES", "run_figure"]
 
 GAMMA_DOT0 = TABLE5["gamma_dot0"]
 
@@ -76,6 +78,19 @@ def fig5(model: Model, phase=10.0, ramp_strain=0.75, samples=4000):
                                    held=("T11", "T22", "T33"), samples=samples)}
 
 
+def fig6(model: Model, duration=1.0, rho_b_over_G_s=0.8e-4, H=0.05, kappa_c=0.002, samples=20000):
+    """(82)-(84): a block on the sheared layer, rho_b u'' = -T12, L12 = u'/H, u'(0) = g0 H, Table 5 as printed.
+
+    ``samples`` output points resolve every oscillation (about 60 per second
+    with the defaults, so about 300 points per period).
+    """
+    P = model.parameters(kappa_c=kappa_c)
+    rho_b = rho_b_over_G_s * P[model.parameter_names.index("G_s")]
+    block = sliding_block(H, rho_b, GAMMA_DOT0 * H)
+    steps = [StrainStep(duration, constant(np.zeros(9)), "block")]
+    return {"block": run_strain_path(model, table5_state(), steps, p=P, samples=samples, coupling=block)}
+
+
 def _write_trajectories(path, curves, curve_name):
     for k, (name, traj) in enumerate(curves.items()):
         traj.write_csv(path, curve=name, curve_name=curve_name, mode="w" if k == 0 else "a", header=k == 0)
@@ -85,7 +100,8 @@ def _plot(fig, curves, png, G_s):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    f, axes = plt.subplots(1, 2, figsize=(10, 4))
+    ncols = 3 if fig == "fig6" else 2
+    f, axes = plt.subplots(1, ncols, figsize=(5 * ncols, 4))
     if fig == "fig1":
         for a1, tr in curves.items():
             axes[0].plot(tr.J, tr.columns["p"] / G_s, label=f"a1 = {a1}")
@@ -97,6 +113,18 @@ def _plot(fig, curves, png, G_s):
             axes[0].semilogx(I, phic, label=f"b_c = {b}")
         axes[0].set(xlabel="I", ylabel="phi_c")
         axes[1].axis("off")
+    elif fig == "fig6":
+        tr = curves["block"]
+        ax3 = axes[2]
+        axes[0].plot(tr.t, tr.columns["u"] * 1e3)
+        axes[0].set(xlabel="t [s]", ylabel="u [mm]")
+        ratio = tr.columns["T12"] / tr.columns["T12"][0]
+        elastic = np.where(tr.columns["Gamma"] == 0, ratio, np.nan)
+        axes[1].plot(tr.t, ratio, color="0.7", label="inelastic")
+        axes[1].plot(tr.t, elastic, color="k", label="elastic (Gamma = 0)")
+        axes[1].set(xlabel="t [s]", ylabel="T12 / T12(0)")
+        ax3.plot(tr.t, tr.columns["kappa"])
+        ax3.set(xlabel="t [s]", ylabel="kappa")
     else:
         tr = next(iter(curves.values()))
         strain = GAMMA_DOT0 * tr.t
@@ -107,7 +135,7 @@ def _plot(fig, curves, png, G_s):
         axes[1].plot(strain, tr.columns["phi_c"], "--", label="phi_c")
         axes[1].set(xlabel="gamma_dot0 t", ylim=(0.58, 0.645))
     for ax in axes:
-        if ax.has_data():
+        if ax.get_legend_handles_labels()[0]:
             ax.legend()
     f.suptitle(fig)
     f.tight_layout()
@@ -116,13 +144,12 @@ def _plot(fig, curves, png, G_s):
 
 
 FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"), "fig4": (fig4, "curve"),
-           "fig5": (fig5, "curve")}
+           "fig5": (fig5, "curve"), "fig6": (fig6, "curve")}
 
 
 def run_figure(fig, out_dir, model_name="granular", plots=True):
     if fig not in FIGURES:
-        raise ValueError(f"{fig}: not available; available: {', '.join(FIGURES)} (fig6 needs the block coupling, "
-                         "not yet implemented)")
+        raise ValueError(f"{fig}: not available; available: {', '.join(FIGURES)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     model = Model(model_name)

@@ -1,4 +1,4 @@
-"""The paper's examples (Figs. 1-5): the features it describes, in numbers."""
+"""The paper's examples (Figs. 1-6): the features it describes, in numbers."""
 import csv
 import subprocess
 import sys
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from symgran.drivers import CSV_COLUMNS, PathError, StrainStep, constant, run_strain_path
-from symgran.examples.paper import GAMMA_DOT0, fig1, fig2, fig3, fig4, fig5
+from symgran.examples.paper import GAMMA_DOT0, fig1, fig2, fig3, fig4, fig5, fig6
 from tests.conftest import simple_shear_L, table5_state
 
 
@@ -29,6 +29,18 @@ def f4(model):
 @pytest.fixture(scope="module")
 def f5(model):
     return fig5(model, samples=3000)["ramp"]
+
+
+@pytest.fixture(scope="module")
+def f6(model):
+    return fig6(model)["block"]
+
+
+def half_cycles(tr):
+    """Index ranges between sign changes of the block velocity."""
+    turns = np.flatnonzero(np.diff(np.sign(tr.columns["udot"])) != 0) + 1
+    edges = np.concatenate([[0], turns, [len(tr.t)]])
+    return list(zip(edges[:-1], edges[1:]))
 
 
 def test_fig1_p_zero_on_expansion_phi_rises_then_constant(f1):
@@ -102,7 +114,66 @@ def test_fig5_peak_phi_rises_with_a4(model):
     assert peaks[0] < peaks[1] - 5e-4 and peaks[1] < peaks[2] - 5e-4
 
 
-@pytest.mark.parametrize("fixture", ["f3", "f4", "f5"])
+def test_fig6_block_slides_then_oscillates(f6):
+    u, udot = f6.columns["u"], f6.columns["udot"]
+    first_stop = np.flatnonzero(udot <= 0)[0]
+    assert np.all(np.diff(u[:first_stop]) > 0)            # slides forward first
+    assert len(half_cycles(f6)) > 50                      # then oscillates
+
+
+def test_fig6_yielding_recurs_ever_more_weakly(f6):
+    cycles = half_cycles(f6)[1:-1]                        # whole half-cycles after the slide
+    g, Gamma = f6.columns["g"], f6.columns["Gamma"]
+    peak_g = np.array([g[a:b].max() for a, b in cycles])
+    assert np.all(np.diff(peak_g) < 0)                    # the largest yield function per half-cycle falls
+    elastic = np.array([np.mean(Gamma[a:b] == 0) for a, b in cycles])
+    assert elastic[-10:].mean() > elastic[:10].mean() + 0.3   # the elastic fraction of time grows
+    assert np.mean(np.diff(elastic) >= 0) > 0.8           # (sampled on the output grid, so not strictly)
+
+
+def test_fig6_kappa_decreases_to_kappa_c(f6):
+    kappa = f6.columns["kappa"]
+    cycles = half_cycles(f6)[1:]
+    peaks = np.array([kappa[a:b].max() for a, b in cycles])
+    assert np.all(np.diff(peaks) <= 0)
+    late = f6.t > 0.8
+    assert np.all(kappa[late] == 0.002)
+
+
+def test_fig6_amplitude_tends_to_the_elastic_limit(f6):
+    H, C, kappa_c = 0.05, 0.9, 0.002
+    limit = 2 * H * (1 - C) * kappa_c / np.sqrt(3)
+    u = f6.columns["u"]
+    cycles = half_cycles(f6)[1:-1]
+    amp = np.array([(u[a:c].max() - u[a:c].min()) / 2 for (a, _), (_, c) in zip(cycles[::2], cycles[1::2])])
+    assert np.all(np.diff(amp) < 0)
+    assert amp[0] > 5 * limit and limit < amp[-1] < 1.15 * limit
+
+
+def test_fig6_energy_balance(model, f6):
+    """KE + H rho Sigma + H int D dt is constant (Section 5.5)."""
+    P = model.parameters(kappa_c=0.002)
+    H, rho_b = 0.05, 0.8e-4 * 1e4
+    E = 0.5 * rho_b * f6.columns["udot"] ** 2 + H * model.numpy.energy(f6.x, P) + H * f6.columns["dissipated"]
+    assert np.max(np.abs(E / E[0] - 1)) < 1e-6
+    # the balance is not trivially met: kinetic energy is spent
+    assert f6.columns["dissipated"][-1] * H > 0.5 * (0.5 * rho_b * f6.columns["udot"][0] ** 2)
+
+
+def test_fig6_energy_check_fails_for_a_wrong_coupling(model):
+    """The same balance with L12 = u'/(2H) (a wrong coupling) is violated."""
+    from symgran.drivers.coupling import Coupling
+    P = model.parameters(kappa_c=0.002)
+    H, rho_b = 0.05, 0.8
+    wrong = Coupling(("u", "udot"), (0.0, GAMMA_DOT0 * H), lambda y, T, t: [y[1], -T["T12"] / rho_b],
+                     lambda y, t: {"L12": y[1] / (2 * H)})
+    tr = run_strain_path(model, table5_state(), [StrainStep(0.1, constant(np.zeros(9)))], p=P, coupling=wrong,
+                         samples=2000)
+    E = 0.5 * rho_b * tr.columns["udot"] ** 2 + H * model.numpy.energy(tr.x, P) + H * tr.columns["dissipated"]
+    assert np.max(np.abs(E / E[0] - 1)) > 1e-2
+
+
+@pytest.mark.parametrize("fixture", ["f3", "f4", "f5", "f6"])
 def test_checks_along_every_run(request, fixture):
     worst = request.getfixturevalue(fixture).worst()
     assert worst["min_dissipation"] >= -1e-9
@@ -149,6 +220,14 @@ def test_cli_writes_csv_and_png(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "fig3.csv").stat().st_size > 1000
     assert (tmp_path / "fig3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    r = subprocess.run([sys.executable, "-m", "symgran", "paper", "fig6", "--out", str(tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "symgran", "paper", "fig7", "--out", str(tmp_path)],
                        capture_output=True, text=True)
-    assert r.returncode == 2 and "not yet implemented" in r.stderr
+    assert r.returncode == 2 and "fig7: not available; available: fig1, fig2, fig3, fig4, fig5, fig6" in r.stderr
+
+
+def test_fig6_csv_adds_the_block_columns(tmp_path, f6):
+    path = tmp_path / "fig6.csv"
+    f6.write_csv(path, curve="block")
+    with open(path) as fh:
+        header = next(csv.reader(fh))
+    assert header == ["curve"] + list(CSV_COLUMNS) + ["u", "udot", "dissipated"]
