@@ -92,6 +92,40 @@ def _paper(args) -> int:
     return 0
 
 
+def _run(args) -> int:
+    from pathlib import Path as FsPath
+    from .drivers import PathError
+    from .paths import ENGINES, PathSpecError, read_path, run_path
+    out = FsPath(args.out)
+    stem = FsPath(args.path).stem
+    try:
+        path = read_path(args.path)
+        result = run_path(path, engine=args.engine)
+    except PathSpecError as exc:
+        print(f"symgran run: error: {exc}", file=sys.stderr)
+        return 2
+    except PathError as exc:
+        out.mkdir(parents=True, exist_ok=True)
+        print(f"symgran run: {args.path} failed: {exc}", file=sys.stderr)
+        if exc.partial is not None:
+            exc.partial.write_csv(out / f"{stem}.csv")
+            print(f"wrote the history computed so far to {out / (stem + '.csv')}", file=sys.stderr)
+        return 1
+    out.mkdir(parents=True, exist_ok=True)
+    traj = result.trajectory
+    traj.write_csv(out / f"{stem}.csv")
+    print(f"wrote {out / (stem + '.csv')}")
+    if not args.no_plots:
+        from .paths.plot import plot_trajectory
+        plot_trajectory(traj, out / f"{stem}.png", path.title or stem)
+        print(f"wrote {out / (stem + '.png')}")
+    for note in result.notes:
+        print(f"note: {note}", file=sys.stderr)
+    worst = traj.worst()
+    print("checks: " + ", ".join(f"{k} = {v:.3g}" for k, v in worst.items()))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="symgran", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -118,5 +152,13 @@ def main(argv=None) -> int:
     pp.add_argument("--model", default="granular")
     pp.add_argument("--no-plots", action="store_true")
     pp.set_defaults(func=_paper)
+    r = sub.add_parser("run", help="run a load path written in TOML (README: Load paths): CSV and PNG")
+    r.add_argument("path", help="the TOML file")
+    r.add_argument("--engine", default=None, choices=("casadi", "implicit"),
+                   help="casadi: CVODES for strain-rate steps, IDAS for held stresses (the default); implicit: "
+                   "fixed substeps of the material-point update, first order")
+    r.add_argument("--out", default="out", help="output folder (default: out)")
+    r.add_argument("--no-plots", action="store_true")
+    r.set_defaults(func=_run)
     args = parser.parse_args(argv)
     return args.func(args)

@@ -83,7 +83,8 @@ class _Step:
 
 
 def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
-                   rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=40):
+                   rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=40,
+                   t0=0.0, J0=1.0, gamma0=0.0):
     """Integrate steps whose L is prescribed except for the rates freed by the held quantities.
 
     ``held`` names stress components (``T11`` ... ``T23``) or ``p``; each frees
@@ -92,7 +93,11 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     function of time (CasADi-compatible) for a ramped stress; the others are
     held at their initial values.  Raises :class:`PathError`, with the history
     so far in ``.partial``, when no velocity gradient satisfies the held
-    quantities or when IDAS fails.
+    quantities or when IDAS fails.  ``t0``, ``J0`` and ``gamma0`` continue a
+    path (start time, det F and ∫L12 dt).  ``rtol`` defaults tighter than for
+    strain paths: the freed rates are excluded from IDAS's error test
+    (``suppress_algebraic``), and the held stresses stay on target to about
+    1e-10 relative with rtol = 1e-12.
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
@@ -107,9 +112,9 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True}
     total = sum(s.duration for s in steps)
     run = _Run(model, P, fd, rtol, atol)
-    run.record(0.0, np.concatenate([x0, [1.0, 0.0]]), None, -1)
+    run.record(t0, np.concatenate([x0, [J0, gamma0]]), None, -1)
     state, u = run.X[-1][0], None
-    t = 0.0
+    t = float(t0)
     for k, step in enumerate(steps):
         dae = _Step(cas, model, fd, step, target_fns, len(P), chunk, alpha, opts, f"mixed{k}")
         grid = _step_grid(step, total, samples, t)

@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.model import Model, load_generated_module
+from ..runtime.tensors import sym_matrix
 from .coupling import L_INDEX, Coupling
 
 __all__ = ["StrainStep", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "CSV_COLUMNS"]
@@ -63,12 +64,39 @@ class Trajectory:
     def column(self, name):
         return self.columns[name]
 
+    def head(self, n):
+        """The first n output points."""
+        return Trajectory(self.t[:n], self.x[:n], self.L[:n], self.J[:n], self.gamma[:n], self.step_index[:n],
+                          {k: v[:n] for k, v in self.columns.items()}, self.extra_columns)
+
+    @staticmethod
+    def concatenate(pieces, step_numbers=None):
+        """Pieces of one path in order; each piece after the first starts where the previous ended."""
+        pieces = list(pieces)
+        numbers = step_numbers or [None] * len(pieces)
+        parts = [(p if k == 0 else _tail(p), n) for k, (p, n) in enumerate(zip(pieces, numbers))]
+        extra = tuple(dict.fromkeys(c for p in pieces for c in p.extra_columns))
+
+        def cat(get):
+            return np.concatenate([get(p) for p, _ in parts])
+
+        step_index = np.concatenate([p.step_index if n is None else np.full(len(p.t), n) for p, n in parts])
+        names = set(pieces[0].columns).union(*[p.columns for p in pieces])
+        cols = {c: np.concatenate([p.columns.get(c, np.full(len(p.t), np.nan)) for p, _ in parts]) for c in names}
+        return Trajectory(cat(lambda p: p.t), cat(lambda p: p.x), cat(lambda p: p.L), cat(lambda p: p.J),
+                          cat(lambda p: p.gamma), step_index, cols, extra)
+
     def worst(self):
-        """Worst values of the run checks: D >= 0, |det Be - 1|, mass balance phi_s J / J_se."""
+        """Worst values of the run checks: D >= 0, |det Be - 1|, mass balance phi_s J / J_se, admissibility."""
         mass = self.x[:, 7] * self.J / self.x[:, 0]
+        B = sym_matrix(self.x[:, 1:7])
         return {"min_dissipation": float(np.min(self.columns["dissipation"])),
                 "max_abs_det_B_minus_1": float(np.max(np.abs(self.columns["det_B_minus_1"]))),
-                "mass_balance_rel_drift": float(np.max(np.abs(mass / mass[0] - 1)))}
+                "mass_balance_rel_drift": float(np.max(np.abs(mass / mass[0] - 1))),
+                # admissibility: J_se > 0, Be SPD, 0 < phi_s (< phi_J is checked where phi_J is known)
+                "min_J_se": float(np.min(self.x[:, 0])),
+                "min_eigenvalue_Be": float(np.min(np.linalg.eigvalsh(B)[:, 0])),
+                "min_phi_s": float(np.min(self.x[:, 7])), "max_phi_s": float(np.max(self.x[:, 7]))}
 
     def write_csv(self, path, curve=None, curve_name="curve", mode="w", header=True):
         names = list(CSV_COLUMNS) + list(self.extra_columns)
@@ -80,6 +108,11 @@ class Trajectory:
             for k in range(len(self.t)):
                 row = ([curve] if curve is not None else []) + [repr(float(self.columns[c][k])) for c in names]
                 w.writerow(row)
+
+
+def _tail(tr):
+    return Trajectory(tr.t[1:], tr.x[1:], tr.L[1:], tr.J[1:], tr.gamma[1:], tr.step_index[1:],
+                      {k: v[1:] for k, v in tr.columns.items()}, tr.extra_columns)
 
 
 class PathError(RuntimeError):
@@ -151,14 +184,15 @@ def _coupled_L(cas, step, ts, xs, ps, coupling):
 
 
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
-                    max_num_steps=200_000, coupling: Coupling | None = None) -> Trajectory:
+                    max_num_steps=200_000, coupling: Coupling | None = None, J0=1.0, gamma0=0.0) -> Trajectory:
     """Integrate the steps in turn; ``samples`` output points spread over the whole path.
 
     With a :class:`Coupling`, its states are integrated alongside and set the
     L components it names (overriding the steps'); the columns add its states
     and ``dissipated`` = ∫D dt [J/m^3].  A failed integration raises
     :class:`PathError` naming the step, the time and the state, with the
-    trajectory computed so far in ``.partial``.
+    trajectory computed so far in ``.partial``.  ``t0``, ``J0`` and ``gamma0``
+    continue a path: its start time, total dilatation det F and shear ∫L12 dt.
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
@@ -169,7 +203,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     xs = ca.SX.sym("x", 10 + n_extra)
     ps = ca.SX.sym("p", len(P))
     ts = ca.SX.sym("t")
-    state = np.concatenate([x0, [1.0, 0.0], [] if coupling is None else [*coupling.y0, 0.0]])
+    state = np.concatenate([x0, [J0, gamma0], [] if coupling is None else [*coupling.y0, 0.0]])
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
     t_start = t0
     for k, step in enumerate(steps):

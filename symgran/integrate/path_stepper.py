@@ -1,0 +1,91 @@
+"""The `implicit` engine: a path step by fixed substeps of the material-point update.
+
+Each substep of size h applies ``material_point_update`` (exact elastic
+predictor, backward-Euler inelastic corrector, projection) with L at the
+substep's midpoint.  With held quantities the freed rates u of the substep
+solve W T(x_{n+1}(u)) = target(t_{n+1}) by Newton on the consistent tangent
+dT/dL -- the discrete counterpart of the DAE of ``drivers.mixed``, and the
+update a finite-element code would embed.  First order in h: ``substeps`` per
+output interval sets the accuracy (README: Engines).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..drivers.rates import FreeDirections
+from ..drivers.strain_path import PathError, _partial, _step_grid
+from .material_point import material_point_update
+
+__all__ = ["run_implicit_step"]
+
+
+def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None, samples=2000, total=None,
+                      substeps=20, t0=0.0, J0=1.0, gamma0=0.0, tol=1e-10, max_iterations=30):
+    """One step (a ``StrainStep``) from (t0, x0); returns a Trajectory like the CasADi drivers."""
+    ts = ca.SX.sym("t")
+    Lp_fun = ca.Function("Lp", [ts], [ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v
+                                                  for v in step.L(ts)])])
+    fd = FreeDirections.for_held(held, model.stress_names, directions) if held else None
+    x = np.asarray(x0, dtype=float).reshape(8)
+    if fd is not None:
+        T0 = fd.weights @ np.asarray(model.numpy.stress(x, P))
+        tfns = [(targets or {}).get(h) for h in fd.names]
+        target_fun = ca.Function("target", [ts], [ca.vertcat(*[ca.SX(float(T0[k])) if f is None else f(ts)
+                                                               for k, f in enumerate(tfns)])])
+    grid = _step_grid(step, total or step.duration, samples, t0)
+    state = np.concatenate([x, [J0, gamma0]])
+    u = np.zeros(len(held)) if fd is not None else None
+    T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
+
+    def L_at(t, u):
+        L = np.array(Lp_fun(t)).ravel()
+        return L if fd is None else L + fd.E.T @ u
+
+    L_out.append(L_at(t0, u)[None])
+    t = t0
+    for t_out in grid:
+        h = (t_out - t) / substeps
+        for _ in range(substeps):
+            t_mid, t_new = t + 0.5 * h, t + h
+            r, L, ok, msg = _substep(model, x, L_at, t_mid, t_new, h, u, fd, P, target_fun if fd else None,
+                                     tol, max_iterations)
+            if not ok:
+                raise PathError(f"implicit step failed in {step.label or 'unnamed'} at t = {t!r} (h = {h!r}), "
+                                f"state {x.tolist()}: {msg}",
+                                _partial(model, P, T_out, X_out, L_out, S_out))
+            if fd is not None:
+                u = r[1]
+            x = r[0]
+            state = np.concatenate([x, [state[8] * np.exp(h * (L[0] + L[4] + L[8])), state[9] + h * L[1]]])
+            t = t_new
+        T_out.append(np.array([t_out]))
+        X_out.append(state[None])
+        L_out.append(L[None])
+        S_out.append(np.array([0]))
+    return _partial(model, P, T_out, X_out, L_out, S_out)
+
+
+def _substep(model, x, L_at, t_mid, t_new, h, u, fd, P, target_fun, tol, max_iterations):
+    """((x_new, u), L, ok, message) for one substep; Newton on u when quantities are held."""
+    if fd is None:
+        L = L_at(t_mid, None)
+        res = material_point_update(model.numpy, x, L, h, P, tangent=False)
+        return (res.x[0], None), L, bool(res.converged[0]), res.message
+    target = np.array(target_fun(t_new)).ravel()
+    scale = max(float(np.max(np.abs(target))), 1e-12)
+    for it in range(max_iterations):
+        L = L_at(t_mid, u)
+        res = material_point_update(model.numpy, x, L, h, P)
+        if not res.converged[0]:
+            return (x, u), L, False, f"material-point update: {res.message}"
+        R = fd.weights @ res.stress[0] - target
+        if np.max(np.abs(R)) <= tol * scale:
+            return (res.x[0], u), L, True, ""
+        Jac = fd.weights @ res.dT_dL[0] @ fd.E.T
+        try:
+            u = u - np.linalg.solve(Jac, R)
+        except np.linalg.LinAlgError:
+            return (x, u), L, False, "the held-stress tangent W dT/dL E is singular"
+    return (x, u), L, False, (f"Newton on the freed rates did not converge in {max_iterations} iterations "
+                              f"(residual {float(np.max(np.abs(R))):.3g} Pa)")

@@ -1,0 +1,297 @@
+"""Load paths as data: the same objects from Python or from a TOML file (format: README).
+
+A :class:`Path` names its model, parameter overrides, initial state and a list
+of :class:`Step`.  Each step lasts ``duration`` seconds (with ``until``, the
+longest it may run) and prescribes, per component:
+
+* a velocity-gradient component ``L11`` ... ``L33`` [1/s], a spin ``W12``,
+  ``W13``, ``W23`` [1/s] (used where the symmetric part is freed), or the total
+  dilatation ``J`` (then L11 = L22 = L33 = J'/(3J)); each as a
+  :class:`Constant`, a :class:`Ramp` over the step, a :class:`Table` of
+  (time since step start, value) rows -- two rows at one time make a jump --
+  or an :class:`Expression` in ``t`` (global time) and ``tau`` (time since the
+  step started);
+* or a held quantity ``T11`` ... ``T23`` or ``p`` [Pa]: :class:`Hold` (keep
+  the value at the step start), :class:`RampTo` (linear to a value over the
+  step) or :class:`Rate` (a constant rate, Pa/s).  Holding T_ij frees D_ij,
+  holding ``p`` frees the volumetric rate along I; ``free`` gives explicit
+  directions instead, one 3x3 matrix per held quantity.
+
+Every check here raises :class:`PathSpecError`, naming the step, the key and,
+for a TOML file, the line.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..drivers.rates import STRESS_INDEX
+from .expressions import ExpressionError, compile_expression
+
+__all__ = ["PathSpecError", "Constant", "Ramp", "Table", "Expression", "Hold", "RampTo", "Rate", "Step", "Block",
+           "Path", "L_NAMES", "SPIN_NAMES", "HELD_NAMES"]
+
+L_NAMES = tuple(f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
+SPIN_NAMES = ("W12", "W13", "W23")
+HELD_NAMES = tuple(STRESS_INDEX) + ("p",)
+UNTIL_COLUMNS = ("t", "gamma", "J", "T11", "T22", "T33", "T12", "T13", "T23", "p", "J_se", "phi_s", "phi_c",
+                 "eps_v", "kappa", "b11", "b22", "b33", "b12", "b13", "b23")
+
+
+class PathSpecError(ValueError):
+    """A load path that cannot run as written; the message names the key (and the line of a TOML file)."""
+
+
+# -- prescriptions of a velocity-gradient component (or J) over one step ------------------------
+
+@dataclass(frozen=True)
+class Constant:
+    value: float
+
+    def expr(self, t, t_start, duration):
+        return self.value
+
+    def breakpoints(self):
+        return ()
+
+
+@dataclass(frozen=True)
+class Ramp:
+    start: float
+    end: float
+
+    def expr(self, t, t_start, duration):
+        return self.start + (self.end - self.start) * (t - t_start) / duration
+
+    def breakpoints(self):
+        return ()
+
+
+@dataclass(frozen=True)
+class Table:
+    """Rows (tau, value), tau = time since the step start, piecewise linear; the last value holds after."""
+
+    rows: tuple
+
+    def __post_init__(self):
+        taus = [r[0] for r in self.rows]
+        if len(self.rows) < 1 or taus[0] != 0.0 or any(b < a for a, b in zip(taus, taus[1:])):
+            raise PathSpecError(f"table rows must start at time 0 and be non-decreasing in time; got {taus}")
+
+    def breakpoints(self):
+        return tuple(sorted({r[0] for r in self.rows if r[0] > 0}))
+
+    def piece(self, tau_a, tau_b):
+        """The Ramp on [tau_a, tau_b], an interval between breakpoints (a jump at tau_a takes its last value)."""
+        return Ramp(self._value(tau_a, right=True), self._value(tau_b, right=False))
+
+    def _value(self, tau, right):
+        """Value at tau; at a row time, the last row there (``right``) or the first (a jump has two)."""
+        same = [v for t, v in self.rows if t == tau]
+        if same:
+            return same[-1] if right else same[0]
+        if tau > self.rows[-1][0]:
+            return self.rows[-1][1]
+        for (ta, va), (tb, vb) in zip(self.rows, self.rows[1:]):
+            if ta < tau < tb:
+                return va + (vb - va) * (tau - ta) / (tb - ta)
+        raise PathSpecError(f"table: time {tau!r} is outside its rows")
+
+    def expr(self, t, t_start, duration):  # only used after splitting at breakpoints
+        raise PathSpecError("a table must be split at its breakpoints before it is evaluated")
+
+
+@dataclass(frozen=True)
+class Expression:
+    text: str
+    what: str = "expression"
+
+    def __post_init__(self):
+        try:
+            object.__setattr__(self, "_fn", compile_expression(self.text, self.what))
+        except ExpressionError as exc:
+            raise PathSpecError(str(exc)) from exc
+
+    def expr(self, t, t_start, duration):
+        return self._fn(t, t - t_start)
+
+    def breakpoints(self):
+        return ()
+
+
+# -- held quantities ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Hold:
+    """Keep the value at the step start."""
+
+    def target(self, value0, t, t_start, duration):
+        return value0
+
+
+@dataclass(frozen=True)
+class RampTo:
+    value: float
+
+    def target(self, value0, t, t_start, duration):
+        return value0 + (self.value - value0) * (t - t_start) / duration
+
+
+@dataclass(frozen=True)
+class Rate:
+    rate: float
+
+    def target(self, value0, t, t_start, duration):
+        return value0 + self.rate * (t - t_start)
+
+
+@dataclass(frozen=True)
+class Block:
+    """(82): a block of mass rho_b per unit area on a layer of height H; sets L12 = u'/H."""
+
+    H: float
+    rho_b: float
+    udot0: float = 0.0
+    u0: float = 0.0
+
+
+@dataclass
+class Step:
+    duration: float
+    L: dict = field(default_factory=dict)          # L11 ... L33, W12, W13, W23, J -> prescription
+    held: dict = field(default_factory=dict)       # T11 ... T23, p -> Hold | RampTo | Rate
+    free: dict = field(default_factory=dict)       # held name -> 3x3 direction
+    until: dict = field(default_factory=dict)      # column -> value reached, or "steady" -> tolerance [1/s]
+    label: str = ""
+
+    def validate(self, where, block=None):
+        """``where(key)`` returns the prefix naming the step (and the key's line in a TOML file)."""
+        if not (isinstance(self.duration, (int, float)) and np.isfinite(self.duration) and self.duration > 0):
+            raise PathSpecError(f"{where('duration')}: needs a duration > 0 in s (with `until`, the longest it "
+                                f"may run); got {self.duration!r}")
+        for key in self.L:
+            if key not in L_NAMES + SPIN_NAMES + ("J",):
+                raise PathSpecError(f"{where(key)}: unknown key {key!r}")
+        for key in self.held:
+            if key not in HELD_NAMES:
+                raise PathSpecError(f"{where(key)}: {key!r} cannot be held; held quantities are "
+                                    f"{', '.join(HELD_NAMES)}")
+        for key in self.free:
+            if key not in self.held:
+                raise PathSpecError(f"{where('free')}: a free direction is given for {key!r}, which is not held "
+                                    f"(held: {', '.join(self.held) or 'none'})")
+        if self.free and set(self.free) != set(self.held):
+            missing = [h for h in self.held if h not in self.free]
+            raise PathSpecError(f"{where('free')}: free directions are given for {', '.join(self.free)} but not "
+                                f"for {', '.join(missing)}: give one per held quantity, or none")
+        freed = self.freed_components()
+        for key in self.L:
+            if key in L_NAMES and key in freed:
+                raise PathSpecError(f"{where(key)}: {key} is prescribed but {freed[key]} is held, which frees it")
+        if "J" in self.L:
+            clash = [k for k in ("L11", "L22", "L33") if k in self.L] + [k for k in ("T11", "T22", "T33", "p")
+                                                                         if k in self.held]
+            if clash:
+                raise PathSpecError(f"{where('J')}: J prescribes L11 = L22 = L33 = J'/(3J), so {clash[0]} cannot "
+                                    "also be prescribed or held")
+        for key in self.L:
+            if key in SPIN_NAMES:
+                i, j = int(key[1]), int(key[2])
+                if f"T{i}{j}" not in self.held:
+                    raise PathSpecError(f"{where(key)}: the spin {key} is only used where T{i}{j} is held "
+                                        f"(otherwise prescribe L{i}{j} and L{j}{i})")
+        if block is not None:
+            if "L12" in self.L or "L12" in freed:
+                raise PathSpecError(f"{where('L12')}: the block sets L12 = u'/H; it cannot also be prescribed "
+                                    "or freed")
+            if self.held:
+                raise PathSpecError(f"{where(next(iter(self.held)))}: the block coupling runs with strain-rate "
+                                    f"steps only; held here: {', '.join(self.held)}")
+        for key, value in self.until.items():
+            if key == "steady":
+                if not (isinstance(value, (int, float)) and value > 0):
+                    raise PathSpecError(f"{where('until')}: until.steady is a tolerance in 1/s and must be > 0; "
+                                        f"got {value!r}")
+            elif key not in UNTIL_COLUMNS:
+                raise PathSpecError(f"{where('until')}: until.{key}: unknown quantity; use one of "
+                                    f"{', '.join(UNTIL_COLUMNS)} or steady")
+            elif not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise PathSpecError(f"{where('until')}: until.{key} must be a number; got {value!r}")
+
+    def freed_components(self):
+        """L component -> the held quantity that frees it (default directions only)."""
+        if self.free:
+            return {}
+        out = {}
+        for h in self.held:
+            if h == "p":
+                continue
+            i, j = STRESS_INDEX[h]
+            out[f"L{i + 1}{j + 1}"] = h
+            out[f"L{j + 1}{i + 1}"] = h
+        return out
+
+    def split(self):
+        """Sub-steps at every table breakpoint, so that jumps and kinks restart the integrator."""
+        cuts = sorted({b for v in self.L.values() for b in v.breakpoints() if 0 < b < self.duration})
+        edges = [0.0] + cuts + [float(self.duration)]
+        pieces = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            if b <= a:
+                continue
+            L = {k: (v.piece(a, b) if isinstance(v, Table) else v) for k, v in self.L.items()}
+            pieces.append((a, b, L))
+        return pieces
+
+
+@dataclass
+class Path:
+    steps: list
+    model: str = "granular"
+    parameters: dict = field(default_factory=dict)
+    initial: dict = field(default_factory=lambda: {"state": "table5"})
+    block: Block | None = None
+    samples: int = 4000
+    rtol: float | None = None
+    atol: float = 1e-12
+    substeps: int = 10                                # engine implicit: substeps per output interval
+    engine: str | None = None                         # None: the command line's or the default
+    title: str = ""
+    source: str = ""                                  # file name, for messages
+    lines: list = field(default_factory=list, repr=False)   # the TOML text, for line numbers in messages
+
+    def validate(self, lines=None):
+        lines = lines or self.lines
+        if not self.steps:
+            raise PathSpecError(f"{self.source or 'path'}: has no steps")
+        for key, value in (("samples", self.samples), ("substeps", self.substeps)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < (2 if key == "samples" else 1):
+                raise PathSpecError(f"{self.source or 'path'}: {key} must be an integer >= "
+                                    f"{2 if key == 'samples' else 1}; got {value!r}")
+        for n, step in enumerate(self.steps):
+            step.validate(lambda key, n=n, step=step: where(self.source, n, step, lines, key), self.block)
+        return self
+
+
+def where(source, n, step, lines=None, key=None):
+    """'file:line: step n (label)': the line of ``key`` in the n-th [[step]] of a TOML file, when known."""
+    line = _step_line(lines, n, key) if lines else None
+    head = f"{source}:{line}: " if line else (f"{source}: " if source else "")
+    return f"{head}step {n + 1}" + (f" ({step.label})" if getattr(step, "label", "") else "")
+
+
+def _step_line(lines, n, key=None):
+    """Line number (1-based) of the n-th [[step]] table, or of ``key`` inside it."""
+    starts = [i for i, s in enumerate(lines) if re.match(r"\s*\[\[\s*step\s*\]\]", s)]
+    if n >= len(starts):
+        return None
+    start = starts[n]
+    if key is None:
+        return start + 1
+    end = next((i for i in range(start + 1, len(lines)) if re.match(r"\s*\[", lines[i])), len(lines))
+    for i in range(start + 1, end):
+        if re.match(rf"\s*{re.escape(key)}\s*=", lines[i]):
+            return i + 1
+    return start + 1

@@ -1,0 +1,170 @@
+"""Read a load path from TOML (the format is documented in the README).
+
+Every error names the file, the line and the key: unknown keys, a component
+both prescribed and freed, a missing duration, free directions that do not
+match the held quantities, malformed prescriptions.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path as _FsPath
+
+try:
+    import tomllib
+except ModuleNotFoundError:      # Python 3.10
+    import tomli as tomllib
+
+from .spec import (HELD_NAMES, L_NAMES, SPIN_NAMES, Block, Constant, Expression, Hold, Path, PathSpecError, Ramp,
+                   RampTo, Rate, Step, Table, where)
+
+__all__ = ["read_path", "parse_path", "section_line"]
+
+TOP_KEYS = {"title", "model", "engine", "samples", "substeps", "rtol", "atol", "parameters", "initial", "block",
+            "step"}
+INITIAL_KEYS = {"state", "J_se", "eps_v", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s"}
+BLOCK_KEYS = {"H", "rho_b", "udot0", "u0"}
+STEP_KEYS = {"label", "duration", "free", "until"} | set(L_NAMES) | set(SPIN_NAMES) | {"J"} | set(HELD_NAMES)
+
+
+def read_path(filename) -> Path:
+    filename = _FsPath(filename)
+    try:
+        text = filename.read_text()
+    except OSError as exc:
+        raise PathSpecError(f"{filename}: cannot read: {exc.strerror}") from exc
+    return parse_path(text, str(filename))
+
+
+def section_line(lines, section, key=None):
+    """1-based line of ``key`` in [section] (None: top level), or of the section header."""
+    start, end = 0, len(lines)
+    if section is not None:
+        hits = [i for i, s in enumerate(lines) if re.match(rf"\s*\[\s*{re.escape(section)}\s*\]", s)]
+        if not hits:
+            return None
+        start = hits[0]
+        if key is None:
+            return start + 1
+        start += 1
+    end = next((i for i in range(start, len(lines)) if re.match(r"\s*\[", lines[i])), len(lines))
+    for i in range(start, end):
+        if re.match(rf"\s*{re.escape(key)}\s*=", lines[i]):
+            return i + 1
+    return None
+
+
+def _at(source, lines, section, key):
+    line = section_line(lines, section, key)
+    return f"{source}:{line}" if line else source
+
+
+def _number(value, what):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise PathSpecError(f"{what} must be a number; got {value!r}")
+    return float(value)
+
+
+def _prescription(value, what):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return Constant(float(value))
+    if isinstance(value, dict) and len(value) == 1:
+        (kind, arg), = value.items()
+        if kind == "ramp":
+            if not (isinstance(arg, list) and len(arg) == 2):
+                raise PathSpecError(f"{what}: ramp = [start, end]; got {arg!r}")
+            return Ramp(_number(arg[0], f"{what}.ramp[0]"), _number(arg[1], f"{what}.ramp[1]"))
+        if kind == "table":
+            if not (isinstance(arg, list) and arg and all(isinstance(r, list) and len(r) == 2 for r in arg)):
+                raise PathSpecError(f"{what}: table = [[time since step start, value], ...]; got {arg!r}")
+            try:
+                return Table(tuple((_number(a, f"{what}.table"), _number(b, f"{what}.table")) for a, b in arg))
+            except PathSpecError as exc:
+                raise PathSpecError(f"{what}: {exc}") from exc
+        if kind == "expr":
+            if not isinstance(arg, str):
+                raise PathSpecError(f"{what}: expr must be a string; got {arg!r}")
+            return Expression(arg, what)
+    raise PathSpecError(f"{what}: give a number (constant), {{ramp = [a, b]}}, {{table = [[tau, v], ...]}} or "
+                        f"{{expr = \"...\"}}; got {value!r}")
+
+
+def _held(value, what):
+    if value == "hold":
+        return Hold()
+    if isinstance(value, dict) and len(value) == 1:
+        (kind, arg), = value.items()
+        if kind == "ramp_to":
+            return RampTo(_number(arg, f"{what}.ramp_to"))
+        if kind == "rate":
+            return Rate(_number(arg, f"{what}.rate"))
+    raise PathSpecError(f"{what}: a held quantity is \"hold\", {{ramp_to = value in Pa}} or {{rate = Pa/s}}; "
+                        f"got {value!r}")
+
+
+def parse_path(text: str, source: str = "<path>") -> Path:
+    lines = text.splitlines()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PathSpecError(f"{source}: not valid TOML: {exc}") from exc
+    for key in data:
+        if key not in TOP_KEYS:
+            raise PathSpecError(f"{_at(source, lines, None, key)}: unknown key {key!r}; known: "
+                                f"{', '.join(sorted(TOP_KEYS))}")
+    for section, known in (("initial", INITIAL_KEYS), ("block", BLOCK_KEYS)):
+        table = data.get(section, {})
+        if not isinstance(table, dict):
+            raise PathSpecError(f"{_at(source, lines, None, section)}: [{section}] must be a table")
+        for key in table:
+            if key not in known:
+                raise PathSpecError(f"{_at(source, lines, section, key)}: unknown key {section}.{key}; known: "
+                                    f"{', '.join(sorted(known))}")
+    raw_steps = data.get("step", [])
+    if not isinstance(raw_steps, list) or not raw_steps:
+        raise PathSpecError(f"{source}: a path needs at least one [[step]]")
+    steps = []
+    for n, raw in enumerate(raw_steps):
+        label = str(raw.get("label", ""))
+        stub = Step(duration=1.0, label=label)
+
+        def at(key, n=n, stub=stub):
+            return where(source, n, stub, lines, key)
+
+        for key in raw:
+            if key not in STEP_KEYS:
+                raise PathSpecError(f"{at(key)}: unknown key {key!r}; a step takes duration, until, label, free, "
+                                    "L11..L33, W12/W13/W23, J, T11..T23 and p")
+        if "duration" not in raw:
+            raise PathSpecError(f"{at(None)}: needs a duration in s (with `until`, the longest it may run)")
+        L, held = {}, {}
+        for key, value in raw.items():
+            if key in L_NAMES or key in SPIN_NAMES or key == "J":
+                L[key] = _prescription(value, f"{at(key)}: {key}")
+            elif key in HELD_NAMES:
+                held[key] = _held(value, f"{at(key)}: {key}")
+        free = raw.get("free", {})
+        if not isinstance(free, dict):
+            raise PathSpecError(f"{at('free')}: free = {{T11 = [[...], [...], [...]], ...}}, one 3x3 direction "
+                                "per held quantity")
+        for key, M in free.items():
+            if not (isinstance(M, list) and len(M) == 3 and all(isinstance(r, list) and len(r) == 3 for r in M)):
+                raise PathSpecError(f"{at('free')}: free.{key} must be a 3x3 matrix; got {M!r}")
+        until = raw.get("until", {})
+        if not isinstance(until, dict):
+            raise PathSpecError(f"{at('until')}: until = {{quantity = value}} or {{steady = tolerance}}")
+        steps.append(Step(duration=raw["duration"] if not isinstance(raw["duration"], bool) else None, L=L,
+                          held=held, free={k: [[float(v) for v in r] for r in M] for k, M in free.items()},
+                          until=dict(until), label=label))
+    block = None
+    if "block" in data:
+        b = data["block"]
+        for key in ("H", "rho_b"):
+            if key not in b:
+                raise PathSpecError(f"{_at(source, lines, 'block', None)}: [block] needs {key}")
+        block = Block(**{k: _number(v, f"{_at(source, lines, 'block', k)}: block.{k}") for k, v in b.items()})
+    path = Path(steps=steps, model=str(data.get("model", "granular")), parameters=dict(data.get("parameters", {})),
+                initial=dict(data.get("initial", {"state": "table5"})), block=block,
+                samples=data.get("samples", 4000), rtol=data.get("rtol"), atol=data.get("atol", 1e-12),
+                substeps=data.get("substeps", 10), engine=data.get("engine"),
+                title=str(data.get("title", "")), source=source, lines=lines)
+    return path.validate()
