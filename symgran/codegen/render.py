@@ -67,12 +67,12 @@ def _pospow(u, k):
 
 
 def _pack(values, shape, *args):
-    """Stack scalar outputs into an array of shape batch + shape."""
+    """Stack scalar outputs into an array of shape batch + shape (assignment broadcasts constants)."""
     batch = numpy.broadcast_shapes(*(numpy.shape(a)[:-1] for a in args))
-    cols = [numpy.broadcast_to(numpy.asarray(v, dtype=float), batch) for v in values]
-    if not cols:
-        return numpy.zeros(batch + shape)
-    return numpy.stack(cols, axis=-1).reshape(batch + shape)
+    out = numpy.empty(batch + (len(values),))
+    for k, v in enumerate(values):
+        out[..., k] = v
+    return out.reshape(batch + shape)
 '''
 
 

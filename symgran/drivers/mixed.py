@@ -25,7 +25,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..runtime.model import Model, load_generated_module
+from ..runtime.model import Model
 from .rates import NO_SOLUTION, SOLVED, STRESS_INDEX, FreeDirections, solve_rates
 from .strain_path import PathError, _partial, _post, _step_grid
 
@@ -63,7 +63,8 @@ class _Step:
         self.Lp_fun = ca.Function("Lp", [ts], [Lp])
         self.target_fun = ca.Function("target", [ts], [target, dtarget])
         self.c_fun = ca.Function("c", [ts, us], [c])
-        self.integrators, self.chunk = {}, chunk
+        self.chunk = chunk
+        self._dae = {}
         branches = (1.0, -1.0) if self.volumetric else (None,)
         for sigma in branches:
             if sigma is None:
@@ -74,12 +75,18 @@ class _Step:
                 F0 = F(L0)
                 alg = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
             t_of_tau = ta + tau * dl
-            dae = {"x": xs, "z": us, "p": ca.vertcat(ps, ta, dl), "t": tau,
-                   "ode": dl * ca.substitute(ode, ts, t_of_tau), "alg": ca.substitute(alg, ts, t_of_tau)}
-            grid = np.arange(1, chunk + 1) / chunk
-            tag = _BRANCH_NAMES[sigma]
-            self.integrators[sigma] = (ca.integrator(f"{name}_{tag}_chunk", "idas", dae, 0.0, grid, opts),
-                                       ca.integrator(f"{name}_{tag}_single", "idas", dae, 0.0, [1.0], opts))
+            self._dae[sigma] = {"x": xs, "z": us, "p": ca.vertcat(ps, ta, dl), "t": tau,
+                                "ode": dl * ca.substitute(ode, ts, t_of_tau), "alg": ca.substitute(alg, ts, t_of_tau)}
+        self._name, self._opts, self._built = name, opts, {}
+
+    def integrator(self, sigma, single):
+        """IDAS on the branch sigma over tau in [0, 1]: one output (``single``) or ``chunk`` outputs; built once."""
+        key = (sigma, single)
+        if key not in self._built:
+            grid = [1.0] if single else np.arange(1, self.chunk + 1) / self.chunk
+            tag = f"{_BRANCH_NAMES[sigma]}_{'single' if single else 'chunk'}"
+            self._built[key] = ca.integrator(f"{self._name}_{tag}", "idas", self._dae[sigma], 0.0, grid, self._opts)
+        return self._built[key]
 
 
 def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
@@ -108,7 +115,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
         raise ValueError(f"targets given for {sorted(unknown)}, which are not held ({', '.join(fd.names)})")
     T0 = fd.weights @ np.asarray(model.numpy.stress(x0, P))
     target_fns = [targets.get(h, (lambda v: (lambda t: ca.SX(v)))(float(T0[k]))) for k, h in enumerate(fd.names)]
-    cas = load_generated_module(model.name, "casadi", model.directory)
+    cas = model.casadi_graphs()
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True}
     total = sum(s.duration for s in steps)
     run = _Run(model, P, fd, rtol, atol)
@@ -179,19 +186,17 @@ class _Run:
         u, sigma = self._decide(k, step, dae, t, x, u, probe)
         if len(self.T) == 1:                                   # the initial point: its L needs the freed rates
             self.L[0] = np.array(dae.L_fun(t, u)).reshape(1, 9)
-        chunk_int = {s: v[0] for s, v in dae.integrators.items()}
-        single_int = {s: v[1] for s, v in dae.integrators.items()}
         pending = list(grid)
         z = u
         while pending:
             aligned = abs((pending[0] - t) - dt_out) <= 1e-9 * max(dt_out, 1e-300)
             n = dae.chunk
             if aligned and len(pending) >= n:
-                ts, integ, delta = np.array(pending[:n]), chunk_int[sigma], pending[n - 1] - t
+                ts, integ, delta = np.array(pending[:n]), dae.integrator(sigma, False), pending[n - 1] - t
             else:
-                ts, integ, delta = np.array(pending[:1]), single_int[sigma], pending[0] - t
+                ts, integ, delta = np.array(pending[:1]), dae.integrator(sigma, True), pending[0] - t
             X, Z = self._integrate(k, step, dae, integ, sigma, t, x, z, delta)
-            cs = np.array([float(dae.c_fun(tt, zz)) for tt, zz in zip(ts, Z)]) if sigma is not None else None
+            cs = np.array(dae.c_fun(ts.reshape(1, -1), Z.T)).ravel() if sigma is not None else None
             bad = np.flatnonzero(sigma * cs < -self._c_tol(Z[-1])) if sigma is not None else []
             if len(bad):
                 j = int(bad[0])
@@ -199,7 +204,7 @@ class _Run:
                 x_prev, z_prev = (x, z) if j == 0 else (X[j - 1], Z[j - 1])
                 self._accept(dae, k, ts[:j], X[:j], Z[:j])
                 del pending[:j]
-                t, x, z = self._crossing(k, step, dae, single_int[sigma], sigma, t_prev, x_prev, z_prev,
+                t, x, z = self._crossing(k, step, dae, dae.integrator(sigma, True), sigma, t_prev, x_prev, z_prev,
                                          ts[j] - t_prev)
                 self.branch_switches.append((float(t), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
                 z, sigma = self._decide(k, step, dae, t, x, z, probe)
@@ -211,7 +216,7 @@ class _Run:
 
     def _accept(self, dae, k, ts, X, Z):
         if len(ts):
-            self.record(ts, X, np.array([np.array(dae.L_fun(tt, zz)).ravel() for tt, zz in zip(ts, Z)]), k)
+            self.record(ts, X, np.array(dae.L_fun(np.reshape(ts, (1, -1)), Z.T)).T.reshape(-1, 9), k)
 
     def _integrate(self, k, step, dae, integ, sigma, t, x, z, delta):
         try:
@@ -237,7 +242,7 @@ class _Run:
 
     def _idas_failure(self, k, step, dae, sigma, t, x, z, delta, exc):
         """Locate the last state IDAS reaches before failing, and decide solvability there."""
-        single = dae.integrators[sigma][1]
+        single = dae.integrator(sigma, True)
         lo, x_lo, z_lo = 0.0, x, z
         width = delta
         for _ in range(30):

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..runtime.model import Model, load_generated_module
+from ..runtime.model import Model
 from ..runtime.tensors import sym_matrix
 from .coupling import L_INDEX, Coupling
 
@@ -99,15 +99,20 @@ class Trajectory:
                 "min_phi_s": float(np.min(self.x[:, 7])), "max_phi_s": float(np.max(self.x[:, 7]))}
 
     def write_csv(self, path, curve=None, curve_name="curve", mode="w", header=True):
+        """The normative columns (then any extra ones), each value as repr(float): shortest exact round trip."""
         names = list(CSV_COLUMNS) + list(self.extra_columns)
         cols = ([curve_name] if curve is not None else []) + names
+        table = np.column_stack([np.asarray(self.columns[c], dtype=float) for c in names]).tolist()
+        prefix = "" if curve is None else _csv_field(curve) + ","
         with open(path, mode, newline="") as fh:
-            w = csv.writer(fh)
             if header:
-                w.writerow(cols)
-            for k in range(len(self.t)):
-                row = ([curve] if curve is not None else []) + [repr(float(self.columns[c][k])) for c in names]
-                w.writerow(row)
+                fh.write(",".join(_csv_field(c) for c in cols) + "\r\n")
+            fh.write("".join(prefix + ",".join(map(repr, row)) + "\r\n" for row in table))
+
+
+def _csv_field(value):
+    text = str(value)
+    return '"' + text.replace('"', '""') + '"' if any(ch in text for ch in ',"\r\n') else text
 
 
 def _tail(tr):
@@ -196,7 +201,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
-    cas = load_generated_module(model.name, "casadi", model.directory)
+    cas = model.casadi_graphs()
     total = sum(s.duration for s in steps)
     n_extra = 0 if coupling is None else len(coupling.names) + 1
     extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)

@@ -26,7 +26,7 @@ __all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "FIGURE
 GAMMA_DOT0 = TABLE5["gamma_dot0"]
 
 
-def fig1(model: Model, a1_values=(0.002, 0.02, 0.2), samples=2000):
+def fig1(model: Model, a1_values=(0.002, 0.02, 0.2), samples=2000, **tolerances):
     """Pure dilatation (59)-(61): J = 1 + 0.1 (cos(pi T) - 1), 0 <= T <= 2, L = (J'/J)/3 I."""
     x0 = np.array([1.0, 1, 1, 1, 0, 0, 0, 0.60])
 
@@ -36,7 +36,8 @@ def fig1(model: Model, a1_values=(0.002, 0.02, 0.2), samples=2000):
         return [rate, 0, 0, 0, rate, 0, 0, 0, rate]
 
     steps = [StrainStep(1.0, L_of, "compression"), StrainStep(1.0, L_of, "expansion")]
-    return {a1: run_strain_path(model, x0, steps, model.parameters(a1=a1), samples=samples) for a1 in a1_values}
+    return {a1: run_strain_path(model, x0, steps, model.parameters(a1=a1), samples=samples, **tolerances)
+            for a1 in a1_values}
 
 
 def fig2(model: Model, b_c_values=(0.1, 0.2, 0.3), I=None):
@@ -48,12 +49,12 @@ def fig2(model: Model, b_c_values=(0.1, 0.2, 0.3), I=None):
     return out
 
 
-def fig3(model: Model, phase=10.0, samples=4000):
+def fig3(model: Model, phase=10.0, samples=4000, **tolerances):
     """Constant-volume jump test L = -g0 -> 0 -> g0 -> g0/2 -> g0, from the mirrored Table 5 state."""
     g0 = GAMMA_DOT0
     rates = [("-g0", -g0), ("0", 0.0), ("+g0", g0), ("g0/2", g0 / 2), ("g0 again", g0)]
     steps = [StrainStep(phase, constant(simple_shear_L(r)), label) for label, r in rates]
-    return {"jump": run_strain_path(model, table5_state(mirror=True), steps, samples=samples)}
+    return {"jump": run_strain_path(model, table5_state(mirror=True), steps, samples=samples, **tolerances)}
 
 
 def _reversal_steps(phase, ramp_strain):
@@ -66,19 +67,19 @@ def _reversal_steps(phase, ramp_strain):
             StrainStep(phase, constant(simple_shear_L(g0)), "+g0")]
 
 
-def fig4(model: Model, phase=10.0, ramp_strain=0.5, samples=4000):
+def fig4(model: Model, phase=10.0, ramp_strain=0.5, samples=4000, **tolerances):
     """-g0 -> 0 -> linear ramp to g0 over g0 dt = ramp_strain -> g0, at constant volume."""
     return {"ramp": run_strain_path(model, table5_state(mirror=True), _reversal_steps(phase, ramp_strain),
-                                    samples=samples)}
+                                    samples=samples, **tolerances)}
 
 
-def fig5(model: Model, phase=10.0, ramp_strain=0.75, samples=4000):
+def fig5(model: Model, phase=10.0, ramp_strain=0.75, samples=4000, **tolerances):
     """The Fig. 4 path with T11, T22, T33 held at their initial values (76): D11, D22, D33 are solved."""
     return {"ramp": run_mixed_path(model, table5_state(mirror=True), _reversal_steps(phase, ramp_strain),
-                                   held=("T11", "T22", "T33"), samples=samples)}
+                                   held=("T11", "T22", "T33"), samples=samples, **tolerances)}
 
 
-def fig6(model: Model, duration=1.0, rho_b_over_G_s=0.8e-4, H=0.05, kappa_c=0.002, samples=20000):
+def fig6(model: Model, duration=1.0, rho_b_over_G_s=0.8e-4, H=0.05, kappa_c=0.002, samples=20000, **tolerances):
     """(82)-(84): a block on the sheared layer, rho_b u'' = -T12, L12 = u'/H, u'(0) = g0 H, Table 5 as printed.
 
     ``samples`` output points resolve every oscillation (about 60 per second
@@ -88,7 +89,8 @@ def fig6(model: Model, duration=1.0, rho_b_over_G_s=0.8e-4, H=0.05, kappa_c=0.00
     rho_b = rho_b_over_G_s * P[model.parameter_names.index("G_s")]
     block = sliding_block(H, rho_b, GAMMA_DOT0 * H)
     steps = [StrainStep(duration, constant(np.zeros(9)), "block")]
-    return {"block": run_strain_path(model, table5_state(), steps, p=P, samples=samples, coupling=block)}
+    return {"block": run_strain_path(model, table5_state(), steps, p=P, samples=samples, coupling=block,
+                                     **tolerances)}
 
 
 def _write_trajectories(path, curves, curve_name):

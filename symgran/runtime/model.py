@@ -46,6 +46,7 @@ class Model:
         self.det_tol = det_tol
         self.numpy = load_generated_module(name, "numpy", directory)
         self._casadi_functions = None
+        self._casadi_graphs = None
         n = self.numpy
         self.state_names = n.STATE_NAMES
         self.input_names = n.INPUT_NAMES
@@ -123,9 +124,40 @@ class Model:
         return check_finite(f"law {name}", fn(*args, self._p(p)), allow_inf=True)
 
     # -- CasADi ---------------------------------------------------------------
+    def casadi_graphs(self):
+        """rhs_expr, stress_expr, energetics_expr as calls of Functions built once per Model.
+
+        Calling a built SX Function on SX arguments inlines its graph in C++, so a
+        driver that needs the rhs in every step does not rebuild it in Python.
+        """
+        if self._casadi_graphs is None:
+            import casadi as ca
+            module = load_generated_module(self.name, "casadi", self.directory)
+            x, L, p = ca.SX.sym("x", 8), ca.SX.sym("L", 9), ca.SX.sym("p", len(self.parameter_names))
+            self._casadi_graphs = _Graphs(ca.Function("rhs", [x, L, p], [module.rhs_expr(x, L, p)]),
+                                          ca.Function("stress", [x, p], [module.stress_expr(x, p)]),
+                                          ca.Function("energetics", [x, L, p], [module.energetics_expr(x, L, p)]))
+        return self._casadi_graphs
+
     def casadi_functions(self) -> dict:
         """Named casadi.Functions (built once per Model instance)."""
         if self._casadi_functions is None:
             module = load_generated_module(self.name, "casadi", self.directory)
             self._casadi_functions = module.build_functions()
         return self._casadi_functions
+
+
+class _Graphs:
+    """The generated ``*_expr`` builders' interface, backed by built Functions."""
+
+    def __init__(self, rhs, stress, energetics):
+        self._rhs, self._stress, self._energetics = rhs, stress, energetics
+
+    def rhs_expr(self, x, L, p):
+        return self._rhs(x, L, p)
+
+    def stress_expr(self, x, p):
+        return self._stress(x, p)
+
+    def energetics_expr(self, x, L, p):
+        return self._energetics(x, L, p)

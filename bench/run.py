@@ -1,0 +1,306 @@
+"""symgran benchmarks: one material point, batches, the implicit step, end to end, and the hand-written comparator.
+
+    python bench/run.py            # full run: prints the table, writes bench/results.json
+    python bench/run.py --quick    # tiny sizes, one repetition: proves that it runs (the test suite uses it)
+
+Every ratio is measured side by side in the same run, as the median of repeated
+runs (the machines are shared and noisy).  A speed ratio against the
+hand-written implementation is claimed only at equal accuracy: both sides are
+compared with a tight solution (symgran, rtol 1e-11) of the same path, and
+the errors in p, T12 and phi_s are reported beside the times.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import handwritten as hw  # noqa: E402
+
+from symgran import Model  # noqa: E402
+from symgran.codegen.compile import CompileError, compile_functions  # noqa: E402
+from symgran.examples import paper  # noqa: E402
+from symgran.integrate.material_point import material_point_update  # noqa: E402
+
+ACCURACY = 1e-6          # required relative accuracy in p, T12, phi_s at equal accuracy
+REFERENCE_RTOL = 1e-11
+
+
+def median_time(fn, repeat, number=1):
+    """Median over ``repeat`` runs of the time of ``number`` calls, per call (s)."""
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        for _ in range(number):
+            fn()
+        times.append((time.perf_counter() - t) / number)
+    return statistics.median(times)
+
+
+def sample_inputs(model, n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.tile(paper.table5_state(mirror=True), (n, 1))
+    x[:, 7] = rng.uniform(0.58, 0.63, n)
+    x[:, 0] = 1 - rng.uniform(1e-3, 1e-2, n)
+    L = np.zeros((n, 9))
+    L[:, 1] = rng.uniform(-1, 1, n)
+    L[:, [0, 4, 8]] = rng.normal(scale=1e-2, size=(n, 3))
+    return x, L
+
+
+# -- 1, 2: rhs and rhs with df/dx, per point and in batches ---------------------------------------
+
+def evaluation_costs(model, sizes, repeat):
+    P = model.parameters()
+    fns = model.casadi_functions()
+    args = fns["rhs"].sx_in()
+    f = fns["rhs"].call(args)[0]
+    sx = {"rhs": fns["rhs"], "rhs_dfdx": ca.Function("rhs_dfdx", args, [f, ca.jacobian(f, args[0])])}
+    try:
+        compiled = compile_functions(sx, model.numpy.SOURCE_HASH, model.name + "_bench")
+        compiled_note = ""
+    except CompileError as exc:
+        compiled, compiled_note = None, str(exc)
+    rows = []
+    x1, L1 = sample_inputs(model, 1)
+    numpy_calls = {"rhs": lambda x, L: model.numpy.rhs(x, L, P),
+                   "rhs_dfdx": lambda x, L: model.numpy.rhs_jac(x, L, P)}
+    for what in ("rhs", "rhs_dfdx"):
+        t_np = median_time(lambda: numpy_calls[what](x1[0], L1[0]), repeat, 200)
+        xd, Ld, Pd = ca.DM(x1[0]), ca.DM(L1[0]), ca.DM(P)
+        t_sx = median_time(lambda: sx[what](xd, Ld, Pd), repeat, 2000)
+        t_c = median_time(lambda: compiled[what](xd, Ld, Pd), repeat, 2000) if compiled else None
+        rows.append({"what": what, "N": 1, "numpy_us": t_np * 1e6, "casadi_sx_us": t_sx * 1e6,
+                     "compiled_us": None if t_c is None else t_c * 1e6})
+    for n in sizes:
+        x, L = sample_inputs(model, n)
+        xd, Ld, Pd = ca.DM(x.T), ca.DM(L.T), ca.DM(np.tile(P, (n, 1)).T)
+        for what in ("rhs", "rhs_dfdx"):
+            t_np = median_time(lambda: numpy_calls[what](x, L), repeat)
+            m_sx = sx[what].map(n)
+            t_sx = median_time(lambda: m_sx(xd, Ld, Pd), repeat)
+            t_c = None
+            if compiled:
+                m_c = compiled[what].map(n)
+                t_c = median_time(lambda: m_c(xd, Ld, Pd), repeat)
+            rows.append({"what": what, "N": n, "numpy_ns_per_point": t_np / n * 1e9,
+                         "casadi_sx_ns_per_point": t_sx / n * 1e9,
+                         "compiled_ns_per_point": None if t_c is None else t_c / n * 1e9})
+    return rows, compiled_note
+
+
+# -- 3: implicit step with tangent, in batches ----------------------------------------------------
+
+def implicit_step_costs(model, sizes, repeat):
+    P = model.parameters()
+    rows = []
+    for n in sizes:
+        x, L = sample_inputs(model, n, seed=1)
+        L *= 0.1
+        res = material_point_update(model.numpy, x, L, 1e-3, P)
+        t = median_time(lambda: material_point_update(model.numpy, x, L, 1e-3, P), repeat)
+        rows.append({"N": n, "us_per_point": t / n * 1e6, "converged_fraction": float(np.mean(res.converged))})
+    return rows
+
+
+# -- 4: end to end ----------------------------------------------------------------------------------
+
+def end_to_end(repeat, figures, process_figure="all"):
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for plots in (False, True):
+            for fig in figures:
+                t = median_time(lambda: paper.run_figure(fig, tmp, plots=plots), repeat)
+                rows.append({"figure": fig, "plots": plots, "seconds": t})
+            rows.append({"figure": "all", "plots": plots,
+                         "seconds": sum(r["seconds"] for r in rows if r["plots"] == plots and r["figure"] != "all")})
+        for plots in (False, True):
+            cmd = [sys.executable, "-m", "symgran", "paper", process_figure, "--out", tmp] + ([] if plots else ["--no-plots"])
+            t = median_time(lambda: subprocess.run(cmd, check=True, capture_output=True), max(1, repeat // 2))
+            rows.append({"figure": f"symgran paper {process_figure} (process)", "plots": plots, "seconds": t})
+        env = dict(os.environ, PYTHONPROFILEIMPORTTIME="1")
+        out = subprocess.run([sys.executable, "-X", "importtime", "-c", "import symgran.cli; import symgran.examples.paper"],
+                             capture_output=True, text=True, env=env).stderr
+        cumulative = [int(line.split("|")[1]) for line in out.splitlines() if line.startswith("import time:")
+                      and line.split("|")[1].strip().isdigit()]
+        rows.append({"figure": "import symgran (process)", "plots": False,
+                     "seconds": max(cumulative) / 1e6 if cumulative else None,
+                     "matplotlib_imported": "matplotlib" in out})
+    return rows
+
+
+# -- 5, 6: the hand-written implementation at equal accuracy --------------------------------------
+
+def _columns_symgran(traj):
+    c = traj.columns
+    return np.column_stack([c["p"], c["T12"], c["phi_s"]])
+
+
+def _columns_handwritten(Y, P):
+    out = []
+    for y in Y:
+        T, p = hw.stress(y[:8], P)
+        out.append((p, T[0, 1], y[7]))
+    return np.array(out)
+
+
+def _error(A, ref):
+    scale = np.maximum(np.max(np.abs(ref), axis=0), 1e-300)
+    return float(np.max(np.max(np.abs(A - ref), axis=0) / scale))
+
+
+def _symgran_case(model, fig, **tol):
+    curves = getattr(paper, fig)(model, **tol)
+    if fig == "fig1":
+        return {k: _columns_symgran(v) for k, v in curves.items()}
+    return {"main": _columns_symgran(next(iter(curves.values())))}
+
+
+def _handwritten_case(fig, rtol, atol, counter, samples):
+    P = hw.TABLE4
+    if fig == "fig1":
+        out = {}
+        for a1 in (0.002, 0.02, 0.2):
+            t, Y = hw.fig1(P, samples, rtol, atol, counter, a1=a1)
+            out[a1] = (t, Y, dict(P, a1=a1))
+        return out
+    t, Y = hw.CASES[fig](P, samples, rtol, atol, counter)
+    return {"main": (t, Y, dict(P, kappa_c=0.002) if fig == "fig6" else P)}
+
+
+SAMPLES = {"fig1": 2000, "fig3": 4000, "fig4": 4000, "fig5": 4000, "fig6": 20000}
+
+
+def comparison(model, figures, repeat, hw_rtols):
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for fig in figures:
+            ref = _symgran_case(model, fig, rtol=REFERENCE_RTOL, atol=1e-14)
+            sym = _symgran_case(model, fig)
+            sym_err = max(_error(sym[k], ref[k]) for k in ref)
+            t_sym = median_time(lambda: paper.run_figure(fig, tmp, plots=False), repeat)
+            chosen = None
+            for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
+                counter = hw.Counter()
+                try:
+                    res = _handwritten_case(fig, rtol, rtol * 1e-3, counter, SAMPLES[fig])
+                except RuntimeError as exc:
+                    chosen = {"rtol": rtol, "error": None, "failure": str(exc)}
+                    continue
+                err = max(_error(_columns_handwritten(Y, P), ref[k]) for k, (t, Y, P) in res.items())
+                chosen = {"rtol": rtol, "error": err, "calls": counter.calls}
+                if err <= ACCURACY:
+                    break
+            row = {"figure": fig, "symgran_seconds": t_sym, "symgran_error": sym_err}
+            if chosen and chosen.get("error") is not None:
+                rtol = chosen["rtol"]
+
+                def run_hw():
+                    counter = hw.Counter()
+                    res = _handwritten_case(fig, rtol, rtol * 1e-3, counter, SAMPLES[fig])
+                    for k, (t, Y, P) in res.items():
+                        hw.write_csv(os.path.join(tmp, f"hw_{fig}_{k}.csv"), t, Y, P)
+                    return counter.calls
+                t_hw = median_time(run_hw, repeat)
+                counter = hw.Counter()
+                x, L = sample_inputs(model, 1)
+                t_call = median_time(lambda: hw.rates(x[0], L[0].reshape(3, 3), hw.TABLE4), repeat, 500)
+                row.update({"handwritten_seconds": t_hw, "handwritten_error": chosen["error"],
+                            "handwritten_rtol": rtol, "handwritten_rhs_calls": chosen["calls"],
+                            "handwritten_us_per_rhs": t_call * 1e6, "ratio": t_hw / t_sym,
+                            "equal_accuracy": bool(chosen["error"] <= ACCURACY and sym_err <= ACCURACY)})
+            else:
+                row.update({"handwritten_failure": chosen.get("failure") if chosen else "not run"})
+            rows.append(row)
+    ok = [r for r in rows if "ratio" in r]
+    if ok:
+        rows.append({"figure": "together", "symgran_seconds": sum(r["symgran_seconds"] for r in ok),
+                     "handwritten_seconds": sum(r["handwritten_seconds"] for r in ok),
+                     "ratio": sum(r["handwritten_seconds"] for r in ok) / sum(r["symgran_seconds"] for r in ok),
+                     "equal_accuracy": all(r["equal_accuracy"] for r in ok)})
+    return rows
+
+
+# -- the table ------------------------------------------------------------------------------------
+
+def _fmt(v, spec=".3g"):
+    return "-" if v is None else format(v, spec)
+
+
+def print_table(results):
+    print(f"machine: {results['machine']}")
+    print("\n1. one material point, per evaluation [us]")
+    print(f"{'':10s} {'numpy':>10s} {'casadi SX':>10s} {'compiled C':>10s}")
+    for r in results["evaluations"]:
+        if r["N"] == 1:
+            print(f"{r['what']:10s} {_fmt(r['numpy_us']):>10s} {_fmt(r['casadi_sx_us']):>10s} "
+                  f"{_fmt(r['compiled_us']):>10s}")
+    print("\n2. batches [ns per point]")
+    print(f"{'':10s} {'N':>8s} {'numpy':>10s} {'casadi SX':>10s} {'compiled C':>10s}")
+    for r in results["evaluations"]:
+        if r["N"] > 1:
+            print(f"{r['what']:10s} {r['N']:8d} {_fmt(r['numpy_ns_per_point']):>10s} "
+                  f"{_fmt(r['casadi_sx_ns_per_point']):>10s} {_fmt(r['compiled_ns_per_point']):>10s}")
+    print("\n3. implicit step with tangent [us per point]")
+    for r in results["implicit_step"]:
+        print(f"N = {r['N']:8d}  {_fmt(r['us_per_point']):>8s} us  (converged {r['converged_fraction']:.3f})")
+    print("\n4. end to end [s]")
+    for r in results["end_to_end"]:
+        print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}")
+    print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
+    print(f"{'':9s} {'symgran s':>10s} {'error':>9s} {'hand s':>9s} {'error':>9s} {'rtol':>7s} {'calls':>7s} "
+          f"{'us/call':>8s} {'ratio':>7s}")
+    for r in results["comparison"]:
+        if "handwritten_failure" in r:
+            print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r['symgran_error']):>9s}  "
+                  f"hand-written failed: {r['handwritten_failure'][:60]}")
+            continue
+        print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_error')):>9s} "
+              f"{_fmt(r['handwritten_seconds']):>9s} {_fmt(r.get('handwritten_error')):>9s} "
+              f"{_fmt(r.get('handwritten_rtol'), '.0e'):>7s} {_fmt(r.get('handwritten_rhs_calls'), 'd'):>7s} "
+              f"{_fmt(r.get('handwritten_us_per_rhs')):>8s} {_fmt(r['ratio']):>7s}"
+              + ("" if r["equal_accuracy"] else "  (not at equal accuracy)"))
+    if results.get("compiled_note"):
+        print(f"\nnote: {results['compiled_note']}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tiny sizes, one repetition (asserts nothing)")
+    ap.add_argument("--out", default=str(HERE / "results.json"))
+    args = ap.parse_args(argv)
+    model = Model("granular")
+    if args.quick:
+        sizes, step_sizes, repeat, figures, hw_rtols = [100], [20], 1, ["fig3"], [1e-6]
+        e2e_figures, process_figure = ["fig2", "fig3"], "fig2"
+    else:
+        sizes, step_sizes, repeat = [10 ** 3, 10 ** 4, 10 ** 5, 10 ** 6], [10 ** 3, 10 ** 4, 10 ** 5], 5
+        figures, hw_rtols = ["fig1", "fig3", "fig4", "fig5", "fig6"], [1e-6, 1e-7, 1e-8, 1e-9]
+        e2e_figures, process_figure = ["fig1", "fig2", "fig3", "fig4", "fig5", "fig6"], "all"
+    results = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+                          f"Python {platform.python_version()}, casadi {ca.__version__}, numpy {np.__version__}",
+               "quick": args.quick}
+    results["evaluations"], results["compiled_note"] = evaluation_costs(model, sizes, repeat)
+    results["implicit_step"] = implicit_step_costs(model, step_sizes, repeat)
+    results["end_to_end"] = end_to_end(repeat, e2e_figures, process_figure)
+    results["comparison"] = comparison(model, figures, repeat, hw_rtols)
+    print_table(results)
+    Path(args.out).write_text(json.dumps(results, indent=2, default=float))
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
