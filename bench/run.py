@@ -213,7 +213,7 @@ def comparison(model, figures, repeat, hw_rtols):
                     for k, (t, Y, P) in res.items():
                         hw.write_csv(os.path.join(tmp, f"hw_{fig}_{k}.csv"), t, Y, P)
                     return counter.calls
-                t_hw = median_time(run_hw, repeat)
+                t_hw = median_time(run_hw, max(1, repeat // 2))
                 counter = hw.Counter()
                 x, L = sample_inputs(model, 1)
                 t_call = median_time(lambda: hw.rates(x[0], L[0].reshape(3, 3), hw.TABLE4), repeat, 500)
@@ -224,6 +224,8 @@ def comparison(model, figures, repeat, hw_rtols):
             else:
                 row.update({"handwritten_failure": chosen.get("failure") if chosen else "not run"})
             rows.append(row)
+            print(f"  {fig}: symgran {row['symgran_seconds']:.3g} s, hand-written "
+                  f"{row.get('handwritten_seconds', float('nan')):.3g} s", file=sys.stderr, flush=True)
     ok = [r for r in rows if "ratio" in r]
     if ok:
         rows.append({"figure": "together", "symgran_seconds": sum(r["symgran_seconds"] for r in ok),
@@ -240,6 +242,7 @@ def _fmt(v, spec=".3g"):
 
 
 def print_table(results):
+    results = {"evaluations": [], "implicit_step": [], "end_to_end": [], "comparison": [], **results}
     print(f"machine: {results['machine']}")
     print("\n1. one material point, per evaluation [us]")
     print(f"{'':10s} {'numpy':>10s} {'casadi SX':>10s} {'compiled C':>10s}")
@@ -280,24 +283,36 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes, one repetition (asserts nothing)")
     ap.add_argument("--out", default=str(HERE / "results.json"))
+    ap.add_argument("--only", help="comma-separated sections: evaluations, implicit_step, end_to_end, comparison")
     args = ap.parse_args(argv)
     model = Model("granular")
     if args.quick:
         sizes, step_sizes, repeat, figures, hw_rtols = [100], [20], 1, ["fig3"], [1e-6]
         e2e_figures, process_figure = ["fig2", "fig3"], "fig2"
     else:
-        sizes, step_sizes, repeat = [10 ** 3, 10 ** 4, 10 ** 5, 10 ** 6], [10 ** 3, 10 ** 4, 10 ** 5], 5
+        sizes, step_sizes, repeat = [10 ** 3, 10 ** 4, 10 ** 5, 10 ** 6], [10 ** 3, 10 ** 4, 10 ** 5], 3
         figures, hw_rtols = ["fig1", "fig3", "fig4", "fig5", "fig6"], [1e-6, 1e-7, 1e-8, 1e-9]
         e2e_figures, process_figure = ["fig1", "fig2", "fig3", "fig4", "fig5", "fig6"], "all"
     results = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                           f"Python {platform.python_version()}, casadi {ca.__version__}, numpy {np.__version__}",
                "quick": args.quick}
-    results["evaluations"], results["compiled_note"] = evaluation_costs(model, sizes, repeat)
-    results["implicit_step"] = implicit_step_costs(model, step_sizes, repeat)
-    results["end_to_end"] = end_to_end(repeat, e2e_figures, process_figure)
-    results["comparison"] = comparison(model, figures, repeat, hw_rtols)
+    sections = [("evaluations", lambda: evaluation_costs(model, sizes, repeat)),
+                ("implicit_step", lambda: implicit_step_costs(model, step_sizes, repeat)),
+                ("end_to_end", lambda: end_to_end(repeat, e2e_figures, process_figure)),
+                ("comparison", lambda: comparison(model, figures, repeat, hw_rtols))]
+    only = set(args.only.split(",")) if args.only else None
+    for name, run in sections:
+        if only and name not in only:
+            continue
+        t = time.perf_counter()
+        value = run()
+        if name == "evaluations":
+            results["evaluations"], results["compiled_note"] = value
+        else:
+            results[name] = value
+        print(f"[{name}: {time.perf_counter() - t:.0f} s]", file=sys.stderr, flush=True)
+        Path(args.out).write_text(json.dumps(results, indent=2, default=float))   # keep what is done
     print_table(results)
-    Path(args.out).write_text(json.dumps(results, indent=2, default=float))
     print(f"\nwrote {args.out}")
     return 0
 

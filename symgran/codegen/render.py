@@ -67,12 +67,15 @@ def _pospow(u, k):
 
 
 def _pack(values, shape, *args):
-    """Stack scalar outputs into an array of shape batch + shape (assignment broadcasts constants)."""
+    """Stack scalar outputs into an array of shape batch + shape (assignment broadcasts constants).
+
+    Filled value-major, so each write is contiguous; the result is a transposed view.
+    """
     batch = numpy.broadcast_shapes(*(numpy.shape(a)[:-1] for a in args))
-    out = numpy.empty(batch + (len(values),))
+    out = numpy.empty((len(values),) + batch)
     for k, v in enumerate(values):
-        out[..., k] = v
-    return out.reshape(batch + shape)
+        out[k] = v
+    return numpy.moveaxis(out, 0, -1).reshape(batch + shape)
 '''
 
 

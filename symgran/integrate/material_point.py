@@ -31,7 +31,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..runtime.tensors import SYM_INDEX as _SYM
 from ..runtime.tensors import sym_components as _components
@@ -125,15 +124,72 @@ def newton(residual_and_jacobian, y0, scale, tol=1e-10, max_iterations=MAX_NEWTO
     return converged, iterations, y, res, calls
 
 
+def _taylor_degree(norm, tol=1e-17, max_degree=18):
+    """Smallest degree d with norm^(d+1)/(d+1)! <= tol (norm <= 1/2 after scaling)."""
+    term, d = norm, 0
+    while d < max_degree:
+        d += 1
+        term *= norm / (d + 1)
+        if term <= tol:
+            break
+    return d
+
+
+def _scaling(M):
+    norm = float(np.max(np.sum(np.abs(M), axis=-2))) if M.size else 0.0
+    if not np.isfinite(norm):
+        return None, norm
+    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    return s, norm / 2.0 ** s
+
+
+def expm_batched(M, degree=None):
+    """exp of a stack of small matrices (..., m, m), vectorised over the stack.
+
+    Scaling and squaring with one common s (||M / 2^s||_1 <= 1/2 over the
+    stack), a Taylor series whose degree makes the truncation error below
+    1e-17 relative (at most 18), then s squarings.  scipy's expm loops in
+    Python over a stack, which made it the whole cost of a batched step.
+    """
+    M = np.asarray(M, dtype=float)
+    s, norm = _scaling(M)
+    if s is None:
+        return np.full(M.shape, np.nan)
+    d = degree or _taylor_degree(norm)
+    A = M / 2.0 ** s
+    eye = np.eye(M.shape[-1])
+    E = eye + A / d
+    for k in range(d - 1, 0, -1):          # Horner: I + A (I + A/2 (I + ...))
+        E = eye + (A @ E) / k
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
 def _expm_and_frechet(A, directions):
-    """exp(A) (n,3,3) and its Fréchet derivatives along directions (k,3,3) -> (n,k,3,3)."""
-    n, k = A.shape[0], directions.shape[0]
-    big = np.zeros((n, k, 6, 6))
-    big[:, :, :3, :3] = A[:, None]
-    big[:, :, 3:, 3:] = A[:, None]
-    big[:, :, :3, 3:] = directions[None]
-    E = expm(big.reshape(n * k, 6, 6)).reshape(n, k, 6, 6)
-    return E[:, 0, :3, :3], E[:, :, :3, 3:]
+    """exp(A) (n,3,3) and its Fréchet derivatives along directions (k,3,3) -> (n,k,3,3).
+
+    The Taylor recurrence of ``expm_batched`` differentiated along each
+    direction (product rule through Horner and the squarings), on 3x3 blocks:
+    four times cheaper than the exponential of the 6x6 block matrix
+    [[A, E], [0, A]], whose upper right block it equals.
+    """
+    s, norm = _scaling(A)
+    if s is None:
+        n, k = A.shape[0], directions.shape[0]
+        return np.full(A.shape, np.nan), np.full((n, k, 3, 3), np.nan)
+    d = _taylor_degree(norm)
+    As, Ds = A / 2.0 ** s, directions[None] / 2.0 ** s       # (n,3,3), (1,k,3,3)
+    eye = np.eye(3)
+    X = eye + As / d
+    dX = np.broadcast_to(Ds / d, (A.shape[0],) + Ds.shape[1:]).copy()
+    for j in range(d - 1, 0, -1):
+        dX = (Ds @ X[:, None] + As[:, None] @ dX) / j
+        X = eye + (As @ X) / j
+    for _ in range(s):
+        dX = X[:, None] @ dX + dX @ X[:, None]
+        X = X @ X
+    return X, dX
 
 
 def _predictor(x, L, h):

@@ -162,3 +162,33 @@ def test_exact_predictor_is_the_flow_of_the_generated_elastic_rates(model, P, se
         errors.append(np.max(np.abs((xp[0] - x[0]) / h - elastic)))
     assert errors[0] < 1e-3 * np.max(np.abs(elastic))
     assert 1.8 < errors[0] / errors[1] < 2.2          # the difference quotient converges at first order
+
+
+def test_batched_expm_matches_scipy():
+    from scipy.linalg import expm
+    from symgran.integrate.material_point import expm_batched
+    rng = np.random.default_rng(4)
+    for scale in (1e-6, 1e-2, 0.3, 3.0):
+        M = rng.normal(size=(50, 6, 6)) * scale
+        ref = np.array([expm(m) for m in M])
+        err = np.max(np.abs(expm_batched(M) - ref)) / np.max(np.abs(ref))
+        assert err < 1e-12, scale
+    # and it is not vacuous: a truncated series is visibly wrong at the same scales
+    M = rng.normal(size=(5, 6, 6)) * 0.3
+    assert np.max(np.abs(expm_batched(M, degree=3) - np.array([expm(m) for m in M]))) > 1e-6
+
+
+def test_frechet_derivative_is_the_block_exponential():
+    from symgran.integrate.material_point import _expm_and_frechet, expm_batched
+    rng = np.random.default_rng(5)
+    for scale in (1e-4, 0.2, 2.0):
+        A = rng.normal(size=(7, 3, 3)) * scale
+        D = rng.normal(size=(4, 3, 3))
+        big = np.zeros((7, 4, 6, 6))
+        big[:, :, :3, :3] = A[:, None]
+        big[:, :, 3:, 3:] = A[:, None]
+        big[:, :, :3, 3:] = D[None]
+        ref = expm_batched(big)
+        X, dX = _expm_and_frechet(A, D)
+        np.testing.assert_allclose(X, ref[:, 0, :3, :3], rtol=1e-12, atol=1e-14 * np.max(np.abs(ref)))
+        np.testing.assert_allclose(dX, ref[:, :, :3, 3:], rtol=1e-10, atol=1e-13 * np.max(np.abs(ref)))
