@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import math
+import time
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -24,8 +25,17 @@ I3 = np.eye(3)
 
 
 class Counter:
-    def __init__(self):
+    """Counts rhs calls; raises once a wall-time budget (s) is spent, so a stalled solve is reported."""
+
+    def __init__(self, budget=None):
         self.calls = 0
+        self.deadline = None if budget is None else time.perf_counter() + budget
+        self.budget = budget
+
+    def tick(self):
+        self.calls += 1
+        if self.deadline is not None and time.perf_counter() > self.deadline:
+            raise RuntimeError(f"did not finish within {self.budget:g} s ({self.calls} rhs calls)")
 
 
 def unpack(y):
@@ -100,7 +110,7 @@ def shear(rate):
 
 def _integrate(fun, t_span, y0, t_eval, rtol, atol, counter):
     def wrapped(t, y):
-        counter.calls += 1
+        counter.tick()
         return fun(t, y)
     sol = solve_ivp(wrapped, t_span, y0, method="Radau", t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:

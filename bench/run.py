@@ -36,6 +36,7 @@ from symgran.integrate.material_point import material_point_update  # noqa: E402
 
 ACCURACY = 1e-6          # required relative accuracy in p, T12, phi_s at equal accuracy
 REFERENCE_RTOL = 1e-11
+HANDWRITTEN_BUDGET = 120.0   # s per hand-written solve; beyond it the solve is reported as not finished
 
 
 def median_time(fn, repeat, number=1):
@@ -188,22 +189,30 @@ def comparison(model, figures, repeat, hw_rtols):
     with tempfile.TemporaryDirectory() as tmp:
         for fig in figures:
             ref = _symgran_case(model, fig, rtol=REFERENCE_RTOL, atol=1e-14)
-            sym = _symgran_case(model, fig)
-            sym_err = max(_error(sym[k], ref[k]) for k in ref)
-            t_sym = median_time(lambda: paper.run_figure(fig, tmp, plots=False), repeat)
+            default_err = max(_error(v, ref[k]) for k, v in _symgran_case(model, fig).items())
+            for sym_rtol in hw_rtols + [1e-10]:      # symgran too at the loosest tolerance that is accurate enough
+                sym_err = max(_error(v, ref[k]) for k, v in _symgran_case(model, fig, rtol=sym_rtol).items())
+                if sym_err <= ACCURACY:
+                    break
+
+            def run_symgran(sym_rtol=sym_rtol):
+                curves = getattr(paper, fig)(model, rtol=sym_rtol)
+                paper._write_trajectories(os.path.join(tmp, f"{fig}.csv"), curves, "curve")
+            t_sym = median_time(run_symgran, repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
-                counter = hw.Counter()
+                counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
                 try:
                     res = _handwritten_case(fig, rtol, rtol * 1e-3, counter, SAMPLES[fig])
                 except RuntimeError as exc:
-                    chosen = {"rtol": rtol, "error": None, "failure": str(exc)}
-                    continue
+                    chosen = {"rtol": rtol, "error": None, "failure": f"rtol {rtol:g}: {exc}"}
+                    break                           # a tighter tolerance would only take longer
                 err = max(_error(_columns_handwritten(Y, P), ref[k]) for k, (t, Y, P) in res.items())
                 chosen = {"rtol": rtol, "error": err, "calls": counter.calls}
                 if err <= ACCURACY:
                     break
-            row = {"figure": fig, "symgran_seconds": t_sym, "symgran_error": sym_err}
+            row = {"figure": fig, "symgran_seconds": t_sym, "symgran_error": sym_err, "symgran_rtol": sym_rtol,
+                   "symgran_default_tolerance_error": default_err}
             if chosen and chosen.get("error") is not None:
                 rtol = chosen["rtol"]
 
@@ -263,20 +272,49 @@ def print_table(results):
     for r in results["end_to_end"]:
         print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
-    print(f"{'':9s} {'symgran s':>10s} {'error':>9s} {'hand s':>9s} {'error':>9s} {'rtol':>7s} {'calls':>7s} "
-          f"{'us/call':>8s} {'ratio':>7s}")
+    print(f"{'':9s} {'symgran s':>10s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} {'error':>9s} {'rtol':>7s} "
+          f"{'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
     for r in results["comparison"]:
         if "handwritten_failure" in r:
             print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r['symgran_error']):>9s}  "
                   f"hand-written failed: {r['handwritten_failure'][:60]}")
             continue
         print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_error')):>9s} "
-              f"{_fmt(r['handwritten_seconds']):>9s} {_fmt(r.get('handwritten_error')):>9s} "
+              f"{_fmt(r.get('symgran_rtol'), '.0e'):>7s} {_fmt(r['handwritten_seconds']):>9s} {_fmt(r.get('handwritten_error')):>9s} "
               f"{_fmt(r.get('handwritten_rtol'), '.0e'):>7s} {_fmt(r.get('handwritten_rhs_calls'), 'd'):>7s} "
               f"{_fmt(r.get('handwritten_us_per_rhs')):>8s} {_fmt(r['ratio']):>7s}"
               + ("" if r["equal_accuracy"] else "  (not at equal accuracy)"))
     if results.get("compiled_note"):
         print(f"\nnote: {results['compiled_note']}")
+
+
+def plot_costs(results, png):
+    """Cost per point against N, log-log, for the README."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = [r for r in results.get("evaluations", []) if r["N"] > 1]
+    if not rows:
+        return None
+    f, ax = plt.subplots(figsize=(6, 4))
+    for what, style in (("rhs", "-"), ("rhs_dfdx", "--")):
+        sel = [r for r in rows if r["what"] == what]
+        N = [r["N"] for r in sel]
+        for key, label in (("numpy_ns_per_point", "numpy"), ("casadi_sx_ns_per_point", "CasADi SX"),
+                           ("compiled_ns_per_point", "compiled C")):
+            vals = [r[key] for r in sel]
+            if all(v is not None for v in vals):
+                ax.loglog(N, vals, style, marker="o", label=f"{what}: {label}")
+    steps = results.get("implicit_step", [])
+    if steps:
+        ax.loglog([r["N"] for r in steps], [r["us_per_point"] * 1e3 for r in steps], ":", marker="s",
+                  label="implicit step + tangent")
+    ax.set(xlabel="batch size N", ylabel="ns per point", title=results["machine"][:60])
+    ax.legend(fontsize=7)
+    f.tight_layout()
+    f.savefig(png, dpi=110)
+    plt.close(f)
+    return png
 
 
 def main(argv=None):
@@ -301,6 +339,8 @@ def main(argv=None):
                 ("end_to_end", lambda: end_to_end(repeat, e2e_figures, process_figure)),
                 ("comparison", lambda: comparison(model, figures, repeat, hw_rtols))]
     only = set(args.only.split(",")) if args.only else None
+    if only and Path(args.out).exists():          # a partial run updates the sections it ran
+        results = {**json.loads(Path(args.out).read_text()), **results}
     for name, run in sections:
         if only and name not in only:
             continue
@@ -314,6 +354,10 @@ def main(argv=None):
         Path(args.out).write_text(json.dumps(results, indent=2, default=float))   # keep what is done
     print_table(results)
     print(f"\nwrote {args.out}")
+    if not args.quick:
+        png = plot_costs(results, HERE / "cost_per_point.png")
+        if png:
+            print(f"wrote {png}")
     return 0
 
 

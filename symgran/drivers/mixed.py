@@ -188,6 +188,7 @@ class _Run:
             self.L[0] = np.array(dae.L_fun(t, u)).reshape(1, 9)
         pending = list(grid)
         z = u
+        stalled = 0
         while pending:
             aligned = abs((pending[0] - t) - dt_out) <= 1e-9 * max(dt_out, 1e-300)
             n = dae.chunk
@@ -204,10 +205,19 @@ class _Run:
                 x_prev, z_prev = (x, z) if j == 0 else (X[j - 1], Z[j - 1])
                 self._accept(dae, k, ts[:j], X[:j], Z[:j])
                 del pending[:j]
-                t, x, z = self._crossing(k, step, dae, dae.integrator(sigma, True), sigma, t_prev, x_prev, z_prev,
-                                         ts[j] - t_prev)
-                self.branch_switches.append((float(t), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
-                z, sigma = self._decide(k, step, dae, t, x, z, probe)
+                t_new, x, z = self._crossing(k, step, dae, dae.integrator(sigma, True), sigma, t_prev, x_prev,
+                                             z_prev, ts[j] - t_prev)
+                stalled = stalled + 1 if t_new <= t_prev else 0
+                if stalled > 2:
+                    raise self.fail(f"branch switching at D.I = 0 makes no progress in step {k} "
+                                    f"({step.label or 'unnamed'}) at t = {float(t_new)!r}, state {x[:8].tolist()}: "
+                                    f"D.I changes sign within the integration tolerance; tighten rtol")
+                self.branch_switches.append((float(t_new), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
+                t = t_new
+                # c leaves the branch sigma here, so the run continues on the other one; the solve
+                # only confirms that freed rates exist at the switch
+                z, _ = self._decide(k, step, dae, t, x, z, probe)
+                sigma = -sigma
                 continue
             self._accept(dae, k, ts, X, Z)
             del pending[:len(ts)]

@@ -105,3 +105,14 @@ def test_the_run_stops_when_no_velocity_gradient_exists_and_keeps_the_history(mo
     assert partial.t[-1] == pytest.approx(1.0) and len(partial.t) >= 50
     T = partial.columns["T11"]
     assert np.max(np.abs(T / T[0] - 1)) < 1e-8
+
+
+def test_branch_switching_without_progress_fails_loudly(model, monkeypatch):
+    """A switch that cannot advance (D.I flips sign within the tolerance) stops the run instead of looping."""
+    import symgran.drivers.mixed as mixed
+    from symgran.examples.paper import _reversal_steps
+    from tests.conftest import table5_state
+    monkeypatch.setattr(mixed._Run, "_crossing", lambda self, k, step, dae, single, sigma, t0, x0, z0, width:
+                        (t0, x0, z0))
+    with pytest.raises(PathError, match="branch switching at D.I = 0 makes no progress in step 2 \\(ramp\\)"):
+        run_mixed_path(model, table5_state(mirror=True), _reversal_steps(10.0, 0.75), samples=400)
