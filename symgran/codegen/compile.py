@@ -46,7 +46,10 @@ def compile_functions(functions: dict, source_hash: str, model: str, compiler: s
         tmp_c = cg.generate(str(folder) + os.sep)
         tmp_lib = folder / f"lib{model}.so.tmp{os.getpid()}"
         cmd = [cc, *CFLAGS, tmp_c, "-o", str(tmp_lib), "-lm"]
-        res = subprocess.run(cmd, capture_output=True, text=True)
+        try:
+            res = subprocess.run(cmd, capture_output=True, text=True)
+        except OSError as exc:
+            raise CompileError(f"cannot run the C compiler {cc!r}: {exc.strerror}") from exc
         if res.returncode != 0:
             raise CompileError(f"compiling {tmp_c} failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
         os.replace(tmp_lib, lib)  # atomic: concurrent builders never see a partial library

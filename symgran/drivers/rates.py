@@ -87,7 +87,7 @@ class FreeDirections:
                 E[k] = sym_direction(*STRESS_INDEX[h])
             else:
                 raise ValueError(f"held quantity {h!r} is not one of {', '.join(STRESS_INDEX)} or 'p'")
-        if "p" in held and any(h in ("T11", "T22", "T33") for h in held):
+        if directions is None and "p" in held and any(h in ("T11", "T22", "T33") for h in held):
             raise ValueError("'p' and a normal stress cannot both be held with the default directions; "
                              "give explicit free directions")
         if directions is not None:
@@ -131,8 +131,11 @@ class RateSolution:
             elif c["r0"] > 0 and c["slope_dilation"] <= 0:
                 parts.append("r0 > 0 needs dilation (D.I > 0), but the dilation slope is <= 0")
         for name, b in self.branches.items():
-            parts.append(f"{name} branch: " + ("Newton did not converge" if not b["converged"] else
-                                               f"root at D.I = {-b['c']:.6g} 1/s ({'valid' if b['valid'] else 'off its branch'})"))
+            if not b["converged"]:
+                parts.append(f"{name} branch: Newton did not converge")
+            else:
+                where = "valid" if b["valid"] else "off its branch"
+                parts.append(f"{name} branch: root at D.I = {-b['c']:.6g} 1/s ({where})")
         return "; ".join(parts)
 
 

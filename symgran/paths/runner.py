@@ -24,7 +24,7 @@ from ..integrate.path_stepper import run_implicit_step
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .progress import Progress
-from .spec import L_NAMES, Path, PathSpecError, Table
+from .spec import INITIAL_KEYS, L_NAMES, Path, PathSpecError, Table
 
 __all__ = ["ENGINES", "DEFAULT_ENGINE", "PathResult", "run_path", "initial_state"]
 
@@ -43,6 +43,9 @@ class PathResult:
 def initial_state(model: Model, P, initial: dict, source=""):
     """The [initial] table: a named state, or components (b33 from det Be = 1 when omitted)."""
     where = f"{source}: initial" if source else "initial"
+    unknown = sorted(set(initial) - INITIAL_KEYS)
+    if unknown:
+        raise PathSpecError(f"{where}: unknown key {unknown[0]!r}; known: {', '.join(sorted(INITIAL_KEYS))}")
     if "state" in initial:
         others = set(initial) - {"state"}
         if others:

@@ -36,6 +36,7 @@ __all__ = ["PathSpecError", "Constant", "Ramp", "Table", "Expression", "Hold", "
 L_NAMES = tuple(f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 SPIN_NAMES = ("W12", "W13", "W23")
 HELD_NAMES = tuple(STRESS_INDEX) + ("p",)
+INITIAL_KEYS = frozenset({"state", "J_se", "eps_v", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s"})
 UNTIL_COLUMNS = ("t", "gamma", "J", "T11", "T22", "T33", "T12", "T13", "T23", "p", "J_se", "phi_s", "phi_c",
                  "eps_v", "kappa", "b11", "b22", "b33", "b12", "b13", "b23")
 

@@ -14,14 +14,13 @@ try:
 except ModuleNotFoundError:      # Python 3.10
     import tomli as tomllib
 
-from .spec import (HELD_NAMES, L_NAMES, SPIN_NAMES, Block, Constant, Expression, Hold, Path, PathSpecError, Ramp,
-                   RampTo, Rate, Step, Table, where)
+from .spec import (HELD_NAMES, INITIAL_KEYS, L_NAMES, SPIN_NAMES, Block, Constant, Expression, Hold, Path,
+                   PathSpecError, Ramp, RampTo, Rate, Step, Table, where)
 
 __all__ = ["read_path", "parse_path", "section_line"]
 
 TOP_KEYS = {"title", "model", "engine", "samples", "substeps", "rtol", "atol", "parameters", "initial", "block",
             "step"}
-INITIAL_KEYS = {"state", "J_se", "eps_v", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s"}
 BLOCK_KEYS = {"H", "rho_b", "udot0", "u0"}
 STEP_KEYS = {"label", "duration", "free", "until"} | set(L_NAMES) | set(SPIN_NAMES) | {"J"} | set(HELD_NAMES)
 

@@ -47,6 +47,7 @@ class Model:
         self.numpy = load_generated_module(name, "numpy", directory)
         self._casadi_functions = None
         self._casadi_graphs = None
+        self._casadi_backend = None
         n = self.numpy
         self.state_names = n.STATE_NAMES
         self.input_names = n.INPUT_NAMES
@@ -138,6 +139,13 @@ class Model:
                                           ca.Function("stress", [x, p], [module.stress_expr(x, p)]),
                                           ca.Function("energetics", [x, L, p], [module.energetics_expr(x, L, p)]))
         return self._casadi_graphs
+
+    def casadi_backend(self):
+        """The numpy module's interface on CasADi SX Functions: ~15 us per single-point call (built once)."""
+        if self._casadi_backend is None:
+            from .backend import CasadiBackend
+            self._casadi_backend = CasadiBackend(self, compiled=False)
+        return self._casadi_backend
 
     def casadi_functions(self) -> dict:
         """Named casadi.Functions (built once per Model instance)."""

@@ -246,3 +246,15 @@ def test_progress_bar_only_on_a_terminal(model):
 def test_worst_reports_admissibility(runs):
     w = runs["fig3_jumps"].trajectory.worst()
     assert w["min_J_se"] > 0 and w["min_eigenvalue_Be"] > 0 and 0 < w["min_phi_s"] <= w["max_phi_s"] < 0.64
+
+
+def test_python_paths_are_checked_like_toml_ones(model):
+    from symgran.drivers.rates import FreeDirections
+    with pytest.raises(PathSpecError, match="initial: unknown key 'phi'"):
+        run_path(Path(steps=[Step(1.0)], initial={"phi": 0.6, "phi_s": 0.6}), model=model)
+    with pytest.raises(ValueError, match="'p' and a normal stress cannot both be held"):
+        FreeDirections.for_held(("p", "T11"), model.stress_names)
+    # with explicit directions the pair is allowed
+    E = [np.eye(3) / 3, np.diag([1.0, -0.5, -0.5])]
+    fd = FreeDirections.for_held(("p", "T11"), model.stress_names, E)
+    assert fd.E.shape == (2, 9)
