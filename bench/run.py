@@ -92,13 +92,17 @@ def evaluation_costs(model, sizes, repeat):
             t_np = median_time(lambda: numpy_calls[what](x, L), repeat)
             m_sx = sx[what].map(n)
             t_sx = median_time(lambda: m_sx(xd, Ld, Pd), repeat)
-            t_c = None
+            t_c = t_ct = None
             if compiled:
                 m_c = compiled[what].map(n)
                 t_c = median_time(lambda: m_c(xd, Ld, Pd), repeat)
+                threads = os.cpu_count() or 1
+                m_ct = compiled[what].map(n, "thread", threads)
+                t_ct = median_time(lambda: m_ct(xd, Ld, Pd), repeat)
             rows.append({"what": what, "N": n, "numpy_ns_per_point": t_np / n * 1e9,
                          "casadi_sx_ns_per_point": t_sx / n * 1e9,
-                         "compiled_ns_per_point": None if t_c is None else t_c / n * 1e9})
+                         "compiled_ns_per_point": None if t_c is None else t_c / n * 1e9,
+                         "compiled_threads_ns_per_point": None if t_ct is None else t_ct / n * 1e9})
     return rows, compiled_note
 
 
@@ -260,11 +264,12 @@ def print_table(results):
             print(f"{r['what']:10s} {_fmt(r['numpy_us']):>10s} {_fmt(r['casadi_sx_us']):>10s} "
                   f"{_fmt(r['compiled_us']):>10s}")
     print("\n2. batches [ns per point]")
-    print(f"{'':10s} {'N':>8s} {'numpy':>10s} {'casadi SX':>10s} {'compiled C':>10s}")
+    print(f"{'':10s} {'N':>8s} {'numpy':>10s} {'casadi SX':>10s} {'compiled C':>10s} {'C, threads':>10s}")
     for r in results["evaluations"]:
         if r["N"] > 1:
             print(f"{r['what']:10s} {r['N']:8d} {_fmt(r['numpy_ns_per_point']):>10s} "
-                  f"{_fmt(r['casadi_sx_ns_per_point']):>10s} {_fmt(r['compiled_ns_per_point']):>10s}")
+                  f"{_fmt(r['casadi_sx_ns_per_point']):>10s} {_fmt(r['compiled_ns_per_point']):>10s} "
+                  f"{_fmt(r.get('compiled_threads_ns_per_point')):>10s}")
     print("\n3. implicit step with tangent [us per point]")
     for r in results["implicit_step"]:
         print(f"N = {r['N']:8d}  {_fmt(r['us_per_point']):>8s} us  (converged {r['converged_fraction']:.3f})")
@@ -301,8 +306,9 @@ def plot_costs(results, png):
         sel = [r for r in rows if r["what"] == what]
         N = [r["N"] for r in sel]
         for key, label in (("numpy_ns_per_point", "numpy"), ("casadi_sx_ns_per_point", "CasADi SX"),
-                           ("compiled_ns_per_point", "compiled C")):
-            vals = [r[key] for r in sel]
+                           ("compiled_ns_per_point", "compiled C"),
+                           ("compiled_threads_ns_per_point", "compiled C, threads")):
+            vals = [r.get(key) for r in sel]
             if all(v is not None for v in vals):
                 ax.loglog(N, vals, style, marker="o", label=f"{what}: {label}")
     steps = results.get("implicit_step", [])
