@@ -210,8 +210,7 @@ def fig6(P, n, rtol, atol, counter, H=0.05, rho_b_over_G=0.8e-4):
 
     y0 = np.concatenate([TABLE5, [0.0, G0 * H]])
     grid = np.arange(1, n + 1) / n
-    counter_fun = lambda t, y: block(t, y)
-    Y = _integrate(counter_fun, (0.0, 1.0), y0, grid, rtol, atol, counter)
+    Y = _integrate(block, (0.0, 1.0), y0, grid, rtol, atol, counter)
     return np.concatenate([[0.0], grid]), np.concatenate([y0[None], Y])
 
 

@@ -227,7 +227,6 @@ def comparison(model, figures, repeat, hw_rtols):
                         hw.write_csv(os.path.join(tmp, f"hw_{fig}_{k}.csv"), t, Y, P)
                     return counter.calls
                 t_hw = median_time(run_hw, max(1, repeat // 2))
-                counter = hw.Counter()
                 x, L = sample_inputs(model, 1)
                 t_call = median_time(lambda: hw.rates(x[0], L[0].reshape(3, 3), hw.TABLE4), repeat, 500)
                 row.update({"handwritten_seconds": t_hw, "handwritten_error": chosen["error"],

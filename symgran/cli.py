@@ -83,19 +83,26 @@ def _paper(args) -> int:
             print(f"symgran paper: error: {exc}", file=sys.stderr)
             return 2
         except PathError as exc:
-            print(f"symgran paper: {fig} failed: {exc}", file=sys.stderr)
-            for path in getattr(exc, "written", []):
-                print(f"wrote the history computed so far to {path}", file=sys.stderr)
-            return 1
+            return _report_failure("paper", fig, exc, Path(args.out) / f"{fig}.csv")
         for path in written:
             print(f"wrote {path}")
     return 0
 
 
+def _report_failure(command, what, exc, csv_path) -> int:
+    """A failed run: say when and in which state, write the history computed so far; exit code 1."""
+    print(f"symgran {command}: {what} failed: {exc}", file=sys.stderr)
+    if exc.partial is not None:
+        csv_path.parent.mkdir(parents=True, exist_ok=True)
+        exc.partial.write_csv(csv_path)
+        print(f"wrote the history computed so far to {csv_path}", file=sys.stderr)
+    return 1
+
+
 def _run(args) -> int:
     from pathlib import Path as FsPath
     from .drivers import PathError
-    from .paths import ENGINES, PathSpecError, read_path, run_path
+    from .paths import PathSpecError, read_path, run_path
     out = FsPath(args.out)
     stem = FsPath(args.path).stem
     try:
@@ -105,12 +112,7 @@ def _run(args) -> int:
         print(f"symgran run: error: {exc}", file=sys.stderr)
         return 2
     except PathError as exc:
-        out.mkdir(parents=True, exist_ok=True)
-        print(f"symgran run: {args.path} failed: {exc}", file=sys.stderr)
-        if exc.partial is not None:
-            exc.partial.write_csv(out / f"{stem}.csv")
-            print(f"wrote the history computed so far to {out / (stem + '.csv')}", file=sys.stderr)
-        return 1
+        return _report_failure("run", args.path, exc, out / f"{stem}.csv")
     out.mkdir(parents=True, exist_ok=True)
     traj = result.trajectory
     traj.write_csv(out / f"{stem}.csv")
@@ -146,8 +148,8 @@ def main(argv=None) -> int:
     v.add_argument("--generated", help="folder of generated code (default: the project's generated/)")
     v.add_argument("--samples", type=int, default=100_000, help="falsification samples (default 100000)")
     v.set_defaults(func=_verify)
-    pp = sub.add_parser("paper", help="the paper's examples (Figs. 1-5 so far): CSV and PNG")
-    pp.add_argument("figure", help="fig1 ... fig5 or all")
+    pp = sub.add_parser("paper", help="the paper's examples (Figs. 1-6): CSV and PNG")
+    pp.add_argument("figure", help="fig1 ... fig6 or all")
     pp.add_argument("--out", default="out", help="output folder (default: out)")
     pp.add_argument("--model", default="granular")
     pp.add_argument("--no-plots", action="store_true")

@@ -22,8 +22,7 @@ class Coupling:
     ``rhs(y, T, t)`` returns the list of dy/dt, with T a dict of stress
     components (``T11`` ... ``T23``, ``p``); ``L(y, t)`` returns a dict of the
     velocity-gradient components it sets (``L12`` ...), which override the
-    step's prescription.  ``height`` (m), if given, is the layer thickness used
-    in the energy balance KE + H ρΣ + H ∫D dt.
+    step's prescription.
     """
 
     names: tuple
@@ -31,8 +30,6 @@ class Coupling:
     rhs: object
     L: object
     units: tuple = ()
-    kinetic_energy: object = None     # callable y -> kinetic energy per unit area, for the energy balance
-    height: float | None = None
 
     def __post_init__(self):
         if len(self.names) != len(self.y0):
@@ -48,5 +45,4 @@ def sliding_block(H, rho_b, udot0, u0=0.0):
             raise ValueError(f"sliding block: {name} = {value!r} must be > 0")
     return Coupling(names=("u", "udot"), y0=(float(u0), float(udot0)),
                     rhs=lambda y, T, t: [y[1], -T["T12"] / rho_b],
-                    L=lambda y, t: {"L12": y[1] / H}, units=("m", "m/s"),
-                    kinetic_energy=lambda y: 0.5 * rho_b * y[1] ** 2, height=float(H))
+                    L=lambda y, t: {"L12": y[1] / H}, units=("m", "m/s"))

@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.model import Model
-from .rates import NO_SOLUTION, SOLVED, STRESS_INDEX, FreeDirections, solve_rates
+from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
 from .strain_path import PathError, _partial, _post, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]

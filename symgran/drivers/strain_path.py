@@ -169,7 +169,7 @@ def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
                      _partial(model, P, T_out, X_out, L_out, S_out, extra_names))
 
 
-def _coupled_L(cas, step, ts, xs, ps, coupling):
+def _coupled_L(cas, step, ts, xs, ps, coupling, stress_names):
     """The step's L with the coupling's components set from its states."""
     L = [ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)]
     if coupling is None:
@@ -180,8 +180,8 @@ def _coupled_L(cas, step, ts, xs, ps, coupling):
             raise ValueError(f"coupling sets {name!r}, which is not one of {', '.join(L_INDEX)}")
         L[L_INDEX[name]] = value
     T = cas.stress_expr(xs[:8], ps)
-    Td = {n: T[i] for i, n in enumerate(("T11", "T22", "T33", "T12", "T13", "T23"))}
-    Td["p"] = -(T[0] + T[1] + T[2]) / 3
+    Td = {n: T[i] for i, n in enumerate(stress_names)}
+    Td["p"] = -(Td["T11"] + Td["T22"] + Td["T33"]) / 3
     Lv = ca.vertcat(*L)
     dy = coupling.rhs(y, Td, ts)
     dissipation = cas.energetics_expr(xs[:8], Lv, ps)[2]
@@ -189,15 +189,17 @@ def _coupled_L(cas, step, ts, xs, ps, coupling):
 
 
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
-                    max_num_steps=200_000, coupling: Coupling | None = None, J0=1.0, gamma0=0.0) -> Trajectory:
+                    max_num_steps=200_000, coupling: Coupling | None = None, J0=1.0, gamma0=0.0,
+                    dissipated0=0.0) -> Trajectory:
     """Integrate the steps in turn; ``samples`` output points spread over the whole path.
 
     With a :class:`Coupling`, its states are integrated alongside and set the
     L components it names (overriding the steps'); the columns add its states
     and ``dissipated`` = ∫D dt [J/m^3].  A failed integration raises
     :class:`PathError` naming the step, the time and the state, with the
-    trajectory computed so far in ``.partial``.  ``t0``, ``J0`` and ``gamma0``
-    continue a path: its start time, total dilatation det F and shear ∫L12 dt.
+    trajectory computed so far in ``.partial``.  ``t0``, ``J0``, ``gamma0`` and
+    ``dissipated0`` continue a path: its start time, total dilatation det F,
+    shear ∫L12 dt and (with a coupling) dissipated energy.
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
@@ -208,11 +210,11 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     xs = ca.SX.sym("x", 10 + n_extra)
     ps = ca.SX.sym("p", len(P))
     ts = ca.SX.sym("t")
-    state = np.concatenate([x0, [J0, gamma0], [] if coupling is None else [*coupling.y0, 0.0]])
+    state = np.concatenate([x0, [J0, gamma0], [] if coupling is None else [*coupling.y0, dissipated0]])
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
     t_start = t0
     for k, step in enumerate(steps):
-        Lexpr, extra_rates = _coupled_L(cas, step, ts, xs, ps, coupling)
+        Lexpr, extra_rates = _coupled_L(cas, step, ts, xs, ps, coupling, model.stress_names)
         f = cas.rhs_expr(xs[:8], Lexpr, ps)
         ode = ca.vertcat(f, xs[8] * (Lexpr[0] + Lexpr[4] + Lexpr[8]), Lexpr[1], *extra_rates)
         grid = _step_grid(step, total, samples, t_start)

@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..calibrate import TABLE5, simple_shear_L, table5_state
-from ..drivers import PathError, StrainStep, constant, ramp, run_strain_path
+from ..drivers import StrainStep, constant, ramp, run_strain_path
 from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
 from ..runtime.model import Model
@@ -157,13 +157,7 @@ def run_figure(fig, out_dir, model_name="granular", plots=True):
     model = Model(model_name)
     fn, curve_name = FIGURES[fig]
     csv_path = out_dir / f"{fig}.csv"
-    try:
-        curves = fn(model)
-    except PathError as exc:
-        if exc.partial is not None:
-            exc.partial.write_csv(csv_path)
-            exc.written = [csv_path]
-        raise
+    curves = fn(model)                      # a PathError carries the partial history to the caller
     if fig == "fig2":
         with open(csv_path, "w", newline="") as fh:
             w = csv.writer(fh)

@@ -169,8 +169,10 @@ def _run_piece(model, P, path, step, sub, x, y, t_step, kw, engine):
     if names:
         return run_mixed_path(model, x, [sub], held=names, directions=fd.E if step.free else None,
                               targets=targets, **kw)
-    coupling = None if path.block is None else sliding_block(path.block.H, path.block.rho_b, y[1], y[0])
-    return run_strain_path(model, x, [sub], coupling=coupling, **kw)
+    if path.block is None:
+        return run_strain_path(model, x, [sub], **kw)
+    return run_strain_path(model, x, [sub], coupling=sliding_block(path.block.H, path.block.rho_b, y[1], y[0]),
+                           dissipated0=y[2], **kw)
 
 
 def run_path(path: Path, engine: str | None = None, model: Model | None = None, progress=None) -> PathResult:
@@ -187,7 +189,7 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
     x = initial_state(model, P, path.initial, path.source)
     total = sum(s.duration for s in path.steps)
     t, J, gamma = 0.0, 1.0, 0.0
-    y = None if path.block is None else (path.block.u0, path.block.udot0)
+    y = None if path.block is None else (path.block.u0, path.block.udot0, 0.0)    # u, u', dissipated
     pieces, numbers, notes = [], [], []
     bar = progress if progress is not None else Progress(total)
     for n, step in enumerate(path.steps):
@@ -219,15 +221,12 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
             k = _until_index(traj, step.until) if step.until else None
             if k is not None:
                 traj, reached = traj.head(k + 1), True
-            if path.block is not None and pieces:
-                # the coupling integrates the dissipated energy from 0 in each call
-                traj.columns["dissipated"] = traj.columns["dissipated"] + pieces[-1].columns["dissipated"][-1]
             pieces.append(traj)
             numbers.append(n)
             bar.update(float(traj.t[-1]), label)
             x, t, J, gamma = traj.x[-1], float(traj.t[-1]), float(traj.J[-1]), float(traj.gamma[-1])
             if path.block is not None:
-                y = (float(traj.columns["u"][-1]), float(traj.columns["udot"][-1]))
+                y = tuple(float(traj.columns[c][-1]) for c in ("u", "udot", "dissipated"))
             if reached:
                 break
         if step.until and not reached:

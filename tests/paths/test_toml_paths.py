@@ -258,3 +258,27 @@ def test_python_paths_are_checked_like_toml_ones(model):
     E = [np.eye(3) / 3, np.diag([1.0, -0.5, -0.5])]
     fd = FreeDirections.for_held(("p", "T11"), model.stress_names, E)
     assert fd.E.shape == (2, 9)
+
+
+def test_a_block_path_in_several_steps_keeps_its_energy_balance(model):
+    """The coupling's states and the dissipated energy continue across steps (KE + H rho Sigma + H int D)."""
+    text = """
+[parameters]
+kappa_c = 0.002
+[initial]
+state = "table5"
+[block]
+H = 0.05
+rho_b = 0.8
+udot0 = 0.0379309
+[[step]]
+duration = 0.05
+[[step]]
+duration = 0.05
+"""
+    tr = run_path(parse_path(text), model=model).trajectory
+    P = model.parameters(kappa_c=0.002)
+    E = 0.5 * 0.8 * tr.columns["udot"] ** 2 + 0.05 * model.numpy.energy(tr.x, P) + 0.05 * tr.columns["dissipated"]
+    assert np.max(np.abs(E / E[0] - 1)) < 1e-6
+    d = tr.columns["dissipated"]
+    assert np.min(np.diff(d)) > -1e-9 * d[-1] and d[-1] > 0.1     # no reset to 0 at the step boundary
