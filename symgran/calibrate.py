@@ -9,7 +9,6 @@ of (68) are inputs (see ERRATA for (68)).
 from __future__ import annotations
 
 import numpy as np
-from scipy import optimize
 
 from .runtime.model import Model
 
@@ -41,6 +40,7 @@ def table5_state(mirror=False, eps_v=EPS_V0_PRINTED, phi_s=0.6):
 
 
 def _brentq(fn, lo, hi, what):
+    from scipy import optimize  # here, not at module level: scipy.optimize costs 0.3 s of import
     try:
         return optimize.brentq(fn, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
     except ValueError as exc:
@@ -117,6 +117,7 @@ def calibrate(model: Model | None = None, data=DEM_DATA) -> dict:
         T = m.numpy.stress(x, P)
         return np.array([f[1], f[2], f[4], (T[iT12] - mu_dem * out[ip]) / out[ip]]) / gamma_dot0 * [1, 1, 1, 1e-2]
 
+    from scipy import optimize
     z0 = np.array([1e-4, -1e-5, 5e-3, np.log(gamma_dot0 / 5e-3)])
     sol = optimize.root(b_residual, z0, method="hybr", options={"xtol": 1e-13})
     if not sol.success:
@@ -164,6 +165,7 @@ def exact_steady_state(m: Model, P) -> dict:
         r[7] = x[7] - m.numpy.outputs(x, L0, P)[m.output_names.index("phi_c")]
         return r
 
+    from scipy import optimize
     sol = optimize.root(residual, np.zeros(8), method="hybr", options={"xtol": 1e-12})
     if not sol.success:
         raise RuntimeError(f"exact steady state: root solve failed: {sol.message}")
