@@ -1,10 +1,12 @@
-"""Compiled C through CasADi's code generator and the system compiler, on demand.
+"""Compiled C with the system compiler, on demand, cached by source hash.
 
-The shared library is cached outside ``generated/`` (``$SYMGRAN_CACHE`` or
-``~/.cache/symgran``), keyed by the generated module's source hash and the
-function names, so a regenerated model gets a new library.  Built with
-``-O3 -fPIC``, never ``-ffast-math`` (it would break IEEE inf/NaN handling that
-the guards' branch selection relies on).
+Two sources of C: the generated ``generated/<model>_c.c`` (symgran's own C
+printer, batch loops) and CasADi's code generator for CasADi Functions.  The
+shared library is cached outside ``generated/`` (``$SYMGRAN_CACHE`` or
+``~/.cache/symgran``), keyed by the C text, the compiler and its flags, so a
+regenerated model gets a new library and concurrent builders never see a
+partial one.  Built with ``-O3 -fPIC``, never ``-ffast-math`` (it would break
+IEEE inf/NaN handling that the guards' branch selection relies on).
 """
 from __future__ import annotations
 
@@ -12,11 +14,10 @@ import hashlib
 import os
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 
-import casadi as ca
-
-__all__ = ["CompileError", "cache_dir", "compile_functions", "CFLAGS"]
+__all__ = ["CompileError", "cache_dir", "compile_source", "compile_functions", "find_compiler", "CFLAGS"]
 
 CFLAGS = ("-O3", "-fPIC", "-shared")
 
@@ -29,28 +30,55 @@ def cache_dir() -> Path:
     return Path(os.environ.get("SYMGRAN_CACHE", Path.home() / ".cache" / "symgran"))
 
 
-def compile_functions(functions: dict, source_hash: str, model: str, compiler: str | None = None) -> dict:
-    """casadi.external versions of ``functions`` (name -> casadi.Function)."""
+def find_compiler(compiler: str | None = None) -> str:
     cc = compiler or os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:
-        raise CompileError("no C compiler found (set CC); use the CasADi SX functions instead")
+        raise CompileError("no C compiler found (set CC)")
+    return cc
+
+
+def compile_source(c_text, stem: str, compiler: str | None = None, key: str | None = None) -> Path:
+    """Path of the shared library built from ``c_text``, once per key, compiler and flags.
+
+    ``c_text`` is the C source, or a callable returning it on a cache miss (then
+    ``key``, which must identify the text, is required).
+    """
+    cc = find_compiler(compiler)
+    if key is None:
+        if callable(c_text):
+            raise ValueError("compile_source: a callable source needs a key")
+        key = c_text
+    digest = hashlib.sha256("\0".join((key, cc, *CFLAGS)).encode()).hexdigest()[:16]
+    folder = cache_dir() / f"{stem}_{digest}"
+    lib = folder / f"lib{stem}.so"
+    if lib.exists():
+        return lib
+    folder.mkdir(parents=True, exist_ok=True)
+    src = folder / f"{stem}.c"
+    src.write_text(c_text() if callable(c_text) else c_text)
+    tmp_lib = folder / f"lib{stem}.so.tmp{os.getpid()}"
+    cmd = [cc, *CFLAGS, str(src), "-o", str(tmp_lib), "-lm"]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise CompileError(f"cannot run the C compiler {cc!r}: {exc.strerror}") from exc
+    if res.returncode != 0:
+        raise CompileError(f"compiling {src} failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
+    os.replace(tmp_lib, lib)  # atomic
+    return lib
+
+
+def compile_functions(functions: dict, source_hash: str, model: str, compiler: str | None = None) -> dict:
+    """casadi.external versions of ``functions`` (name -> casadi.Function), via CasADi's code generator."""
+    import casadi as ca
     names = sorted(functions)
-    key = hashlib.sha256((source_hash + "|" + ",".join(names) + "|" + " ".join(CFLAGS)).encode()).hexdigest()[:16]
-    folder = cache_dir() / f"{model}_{key}"
-    lib = folder / f"lib{model}.so"
-    if not lib.exists():
-        folder.mkdir(parents=True, exist_ok=True)
+
+    def text():
         cg = ca.CodeGenerator(f"{model}_gen.c", {"with_header": False})
         for n in names:
             cg.add(functions[n])
-        tmp_c = cg.generate(str(folder) + os.sep)
-        tmp_lib = folder / f"lib{model}.so.tmp{os.getpid()}"
-        cmd = [cc, *CFLAGS, tmp_c, "-o", str(tmp_lib), "-lm"]
-        try:
-            res = subprocess.run(cmd, capture_output=True, text=True)
-        except OSError as exc:
-            raise CompileError(f"cannot run the C compiler {cc!r}: {exc.strerror}") from exc
-        if res.returncode != 0:
-            raise CompileError(f"compiling {tmp_c} failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
-        os.replace(tmp_lib, lib)  # atomic: concurrent builders never see a partial library
+        with tempfile.TemporaryDirectory() as tmp:
+            return Path(cg.generate(tmp + os.sep)).read_text()
+
+    lib = compile_source(text, f"{model}_casadi", compiler, key=f"{source_hash}|casadi {ca.__version__}|{','.join(names)}")
     return {n: ca.external(n, str(lib)) for n in names}

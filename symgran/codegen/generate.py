@@ -1,4 +1,4 @@
-"""``symgran generate``: derivations/*.py -> generated/<model>_{numpy,casadi}.py.
+"""``symgran generate``: derivations/*.py -> generated/<model>_{numpy,casadi}.py and <model>_c.c.
 
 All models are rendered in memory first; files are written only when every
 model succeeded, so a broken derivation leaves ``generated/`` untouched.
@@ -15,7 +15,7 @@ from pathlib import Path
 from ..symbolic.derive import derive
 from ..symbolic.loader import derivation_files, load_model, source_hash
 from .programs import build_programs
-from .render import header, render_casadi, render_numpy
+from .render import header, render_c, render_casadi, render_numpy
 
 __all__ = ["GenerateError", "default_derivations_dir", "default_generated_dir", "render_models", "write_models",
            "check_models", "toolkit_hash", "INIT_TEXT"]
@@ -77,6 +77,8 @@ def render_model(path: Path, command: str) -> Rendered:
     for backend, render in (("numpy", render_numpy), ("casadi", render_casadi)):
         head = header(spec.name, label, src_hash, th, versions, command, backend)
         files[f"{spec.name}_{backend}.py"] = render(d, progs, head, src_hash)
+    files[f"{spec.name}_c.c"] = render_c(d, progs, header(spec.name, label, src_hash, th, versions, command, "C"),
+                                         src_hash)
     return Rendered(spec.name, files)
 
 
@@ -127,7 +129,7 @@ def check_models(derivations: Path, out_dir: Path, models=(), command="symgran g
             problems.append(f"{target}: stale (differs from what derivations/ generates)")
     if not models:
         known = set(files) | {"__init__.py"}
-        for p in sorted(out_dir.glob("*.py")):
+        for p in sorted([*out_dir.glob("*.py"), *out_dir.glob("*.c")]):
             if p.name not in known:
                 problems.append(f"{p}: orphaned (no derivation file generates it)")
     return problems

@@ -1,4 +1,4 @@
-"""Render the generated numpy and CasADi modules for one model."""
+"""Render the generated numpy, CasADi and C modules for one model."""
 from __future__ import annotations
 
 import textwrap
@@ -6,12 +6,13 @@ import textwrap
 import sympy as sp
 
 from ..symbolic.derive import STRESS_NAMES, DerivedModel
+from .c_printer import SymgranCPrinter
 from .casadi_printer import CasadiPrinter
 from .numpy_printer import SymgranNumPyPrinter
 from .program import Program
 from .programs import ProgramSet
 
-__all__ = ["render_numpy", "render_casadi", "header"]
+__all__ = ["render_numpy", "render_casadi", "render_c", "header", "C_FUNCTIONS"]
 
 
 def header(model, source_label, source_hash, toolkit_hash, versions, command, backend):
@@ -123,7 +124,7 @@ def _names(d: DerivedModel):
 def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str) -> str:
     names = _names(d)
     parts = [head, f'"""Numpy functions of model {d.spec.name!r} (batch-first; see symgran.codegen.programs)."""\n',
-             _NUMPY_PRELUDE, "\n", _metadata(d, source_hash)]
+             _NUMPY_PRELUDE, "\n", _metadata(d, source_hash), _c_signatures(progs)]
     funcs = [
         ("rhs", "Right-hand side f(x, L, p) of (6), (9), (28): shape (..., 8).", ("x", "L", "p"), progs.rhs),
         ("rate_parts", "Elastic rate (Gamma = 0, phi_s fixed) and inelastic rate, each (..., 8).",
@@ -243,4 +244,73 @@ def build_functions(sym=ca.SX):
         "outputs": ca.Function("outputs", [x, L, p], [out], io, ["outputs"]),  # {n_out} rows
     }}
 ''')
+    return "".join(parts)
+
+
+# ---------------------------------------------------------------- C
+#: The programs the C module exports, in order: name, arguments, doc.
+C_FUNCTIONS = (
+    ("rhs", ("x", "L", "p"), "f (8) of (6), (9), (28)"),
+    ("rate_parts", ("x", "L", "p"), "elastic rate (8), inelastic rate (8)"),
+    ("inelastic_jac", ("x", "L", "p"), "inelastic rate (8), d/dx (8x8), d/dL (8x9)"),
+    ("rhs_jac", ("x", "L", "p"), "f (8), df/dx (8x8), df/dL (8x9)"),
+    ("stress", ("x", "p"), "T (6) [T11 T22 T33 T12 T13 T23] (13)"),
+    ("stress_jac", ("x", "p"), "T (6), dT/dx (6x8)"),
+    ("energetics", ("x", "L", "p"), "[T.D, rho dSigma/dt, D (11)] (3)"),
+    ("energy", ("x", "p"), "rho*Sigma (18) (1)"),
+    ("outputs", ("x", "L", "p"), "diagnostics in OUTPUT_NAMES order"),
+)
+
+_C_PRELUDE = '''
+#include <math.h>
+
+/*
+ * Batch-first: point i reads x + 8 i, L + 9 i, p + p_stride i (p_stride = 0:
+ * one parameter vector for all points) and writes each output block at
+ * out + size i, row-major within the point (jac_x[8 i + r][c] = d f_r / d x_c).
+ * Guards select a branch with ?:, so an unselected branch is never evaluated.
+ * Compile with -O2 or -O3, never -ffast-math (it breaks IEEE inf/NaN).
+ */
+'''
+
+
+def _c_signatures(progs: ProgramSet) -> str:
+    """C_SIGNATURES: name -> (arguments, output block shapes) of the C module's functions."""
+    table = {name: (args, tuple(b.shape for b in getattr(progs, name).blocks)) for name, args, _ in C_FUNCTIONS}
+    return f"C_SIGNATURES = {table!r}\n"
+
+
+def _c_function(model, name, doc, args, prog: Program, spec_names, printer):
+    widths = {"x": len(spec_names["x"]), "L": len(spec_names["L"])}
+    used = _used_names(prog)
+    params = ["long sg_n"] + [f"const double *restrict sg_{a}" for a in args] + ["long sg_p_stride"]
+    params += [f"double *restrict sg_{b.name}" for b in prog.blocks]
+    body = [f"const double *sg_pi = sg_p + sg_p_stride * sg_i;"]
+    for a in args:
+        base = "sg_pi" if a == "p" else f"sg_{a} + {widths[a]} * sg_i"
+        if a != "p":
+            body.append(f"const double *sg_{a}i = {base};")
+        ptr = "sg_pi" if a == "p" else f"sg_{a}i"
+        body += [f"const double {printer.doprint(sp.Symbol(n))} = {ptr}[{i}];"
+                 for i, n in enumerate(spec_names[a]) if n in used]
+    body += [f"const double {s.name} = {printer.doprint(e)};" for s, e in prog.assignments]
+    for b in prog.blocks:
+        size = len(b.exprs)
+        body.append(f"double *sg_{b.name}i = sg_{b.name} + {size} * sg_i;")
+        body += [f"sg_{b.name}i[{k}] = {printer.doprint(e)};" for k, e in enumerate(b.exprs)]
+    inner = textwrap.indent("\n".join(body), " " * 8)
+    return (f"/* {name}: {doc}. */\n"
+            f"void {model}_{name}({', '.join(params)})\n{{\n"
+            f"    for (long sg_i = 0; sg_i < sg_n; ++sg_i) {{\n{inner}\n    }}\n}}\n")
+
+
+def render_c(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str) -> str:
+    """One self-contained C99 file: the fixed programs as batch loops, and the source hash."""
+    names = _names(d)
+    model = d.spec.name
+    printer = SymgranCPrinter()
+    head = "".join("//" + line[1:] + "\n" for line in head.splitlines())
+    parts = [head, _C_PRELUDE, f'\nconst char {model}_source_hash[] = "{source_hash}";\n']
+    for name, args, doc in C_FUNCTIONS:
+        parts.append("\n" + _c_function(model, name, doc, args, getattr(progs, name), names, printer))
     return "".join(parts)

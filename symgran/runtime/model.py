@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,7 @@ class Model:
         self._casadi_functions = None
         self._casadi_graphs = None
         self._casadi_backend = None
+        self._c_libraries = {}
         n = self.numpy
         self.state_names = n.STATE_NAMES
         self.input_names = n.INPUT_NAMES
@@ -146,6 +148,40 @@ class Model:
             from .backend import CasadiBackend
             self._casadi_backend = CasadiBackend(self, compiled=False)
         return self._casadi_backend
+
+    # -- generated C ------------------------------------------------------------
+    def c_library(self, threads: int = 1):
+        """The generated C module, compiled once (cached by source) and loaded: batch loops in C.
+
+        Raises ``CompileError`` when there is no C compiler or the C file is
+        stale; ``kernels`` falls back instead.
+        """
+        if self._c_libraries.get(threads) is None:
+            from .c_library import CLibrary
+            self._c_libraries[threads] = CLibrary(self, threads)
+        return self._c_libraries[threads]
+
+    def kernels(self, threads: int = 1, fallback: str = "numpy"):
+        """The fastest kernels: the generated C library, else ``fallback`` (said once per Model).
+
+        ``fallback`` is "numpy" (the generated numpy module, best in batches) or
+        "casadi" (the CasADi SX backend, best for single points).  The C library
+        also carries the fused implicit step that ``material_point_update`` uses.
+        """
+        if fallback not in ("numpy", "casadi"):
+            raise ValueError(f"fallback = {fallback!r}: must be 'numpy' or 'casadi'")
+        from ..codegen.compile import CompileError
+        if threads not in self._c_libraries:
+            try:
+                self.c_library(threads)
+            except CompileError as exc:
+                warnings.warn(f"symgran: {exc}; using the generated {fallback} kernels instead (slower)",
+                              RuntimeWarning, stacklevel=2)
+                self._c_libraries[threads] = None
+        lib = self._c_libraries[threads]
+        if lib is not None:
+            return lib
+        return self.numpy if fallback == "numpy" else self.casadi_backend()
 
     def casadi_functions(self) -> dict:
         """Named casadi.Functions (built once per Model instance)."""

@@ -31,7 +31,7 @@ def test_regeneration_is_byte_identical_across_processes_and_hash_seeds(tmp_path
     r1 = run_cli("generate", "granular", "--out", str(a), env_extra={"PYTHONHASHSEED": "123"})
     r2 = run_cli("generate", "granular", "--out", str(b), env_extra={"PYTHONHASHSEED": "987"})
     assert r1.returncode == 0 and r2.returncode == 0, r1.stderr + r2.stderr
-    for name in ("granular_numpy.py", "granular_casadi.py"):
+    for name in ("granular_numpy.py", "granular_casadi.py", "granular_c.c"):
         assert (a / name).read_bytes() == (b / name).read_bytes()
         assert (a / name).read_bytes() == (default_generated_dir() / name).read_bytes()
 
@@ -56,6 +56,17 @@ def test_check_names_a_hand_edited_file(tmp_path):
     assert "granular_casadi.py" not in r.stderr
 
 
+def test_check_names_a_hand_edited_c_file_and_an_orphan(tmp_path):
+    out = tmp_path / "gen"
+    assert run_cli("generate", "granular", "--out", str(out)).returncode == 0
+    target = out / "granular_c.c"
+    target.write_text(target.read_text().replace("#include <math.h>", "#include <math.h>\n#include <stdio.h>"))
+    (out / "old_model_c.c").write_text("/* left behind */\n")
+    r = run_cli("generate", "--check", "--out", str(out))
+    assert r.returncode == 1
+    assert "granular_c.c: stale" in r.stderr and "old_model_c.c: orphaned" in r.stderr
+
+
 def test_check_fails_when_a_derivation_changes(tmp_path):
     src = tmp_path / "derivations"
     src.mkdir()
@@ -66,7 +77,7 @@ def test_check_fails_when_a_derivation_changes(tmp_path):
     assert run_cli("generate", "--check", "--derivations", str(src), "--out", str(out)).returncode == 0
     (src / "granular.py").write_text(text.replace('"a3", 40.0', '"a3", 41.0'))
     r = run_cli("generate", "--check", "--derivations", str(src), "--out", str(out))
-    assert r.returncode == 1 and "granular_numpy.py: stale" in r.stderr
+    assert r.returncode == 1 and "granular_numpy.py: stale" in r.stderr and "granular_c.c: stale" in r.stderr
 
 
 BROKEN_SYNTAX = "def model(:\n    pass\n"

@@ -1,0 +1,361 @@
+/*
+ * The implicit material-point update of symgran.integrate.material_point, in C, fused per point.
+ *
+ * Not model code: the model enters only through three generated kernels, which the
+ * including translation unit names with SG_INELASTIC_JAC, SG_RATE_PARTS and SG_STRESS_JAC
+ * (symgran.runtime.c_library concatenates generated/<model>_c.c, those defines and this
+ * file).  The algorithm is the numpy one, step for step, so that the two can be compared
+ * to rounding:
+ *   1. exact elastic predictor: J_se exp(h tr L), Fbar Be Fbar^T with Fbar = exp(h L'),
+ *      and its derivative in L through the Frechet derivative of exp (Taylor recurrence
+ *      differentiated through Horner and the squarings);
+ *   2. backward-Euler inelastic corrector y = x_pred + h f_inel(y) by Newton on
+ *      I - h df_inel/dx, each step halved (up to 30 times) until the scaled residual falls;
+ *   3. projection Be / det(Be)^(1/3), and the consistent tangents dx/dL, dT/dL.
+ * The only difference from numpy: the scaling 2^-s of exp is chosen per point, not over
+ * the whole batch.
+ */
+
+#define SG_MAX_HALVINGS 30
+
+static void sg_mm3(const double *a, const double *b, double *c)   /* c = a b, 3x3 row-major */
+{
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            c[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+}
+
+static void sg_mmt3(const double *a, const double *b, double *c)  /* c = a b^T */
+{
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            c[3 * i + j] = a[3 * i] * b[3 * j] + a[3 * i + 1] * b[3 * j + 1] + a[3 * i + 2] * b[3 * j + 2];
+}
+
+static const int sg_sym_i[6] = {0, 1, 2, 0, 0, 1};
+static const int sg_sym_j[6] = {0, 1, 2, 1, 2, 2};
+
+/* Smallest degree d with norm^(d+1)/(d+1)! <= 1e-17 (norm <= 1/2 after scaling), at most 18. */
+static int sg_taylor_degree(double norm)
+{
+    double term = norm;
+    int d = 0;
+    while (d < 18) {
+        d += 1;
+        term *= norm / (d + 1);
+        if (term <= 1e-17)
+            break;
+    }
+    return d;
+}
+
+/* exp(A) -> X and its Frechet derivatives along the 9 directions D[k] -> dX[k] (all 3x3). */
+static int sg_expm_frechet(const double *A, const double (*D)[9], double *X, double (*dX)[9])
+{
+    double norm = 0.0;
+    for (int j = 0; j < 3; ++j) {
+        double col = fabs(A[j]) + fabs(A[3 + j]) + fabs(A[6 + j]);
+        norm = col > norm ? col : norm;
+    }
+    if (!isfinite(norm))
+        return 0;
+    int s = norm > 0.5 ? (int)ceil(log2(norm / 0.5)) : 0;
+    if (s < 0)
+        s = 0;
+    double scale = ldexp(1.0, -s);
+    norm *= scale;
+    int d = sg_taylor_degree(norm);
+    double As[9], Ds[9][9], T[9], U[9];
+    for (int e = 0; e < 9; ++e)
+        As[e] = A[e] * scale;
+    for (int k = 0; k < 9; ++k)
+        for (int e = 0; e < 9; ++e)
+            Ds[k][e] = D[k][e] * scale;
+    for (int e = 0; e < 9; ++e)
+        X[e] = (e % 4 == 0 ? 1.0 : 0.0) + As[e] / d;
+    for (int k = 0; k < 9; ++k)
+        for (int e = 0; e < 9; ++e)
+            dX[k][e] = Ds[k][e] / d;
+    for (int j = d - 1; j >= 1; --j) {
+        for (int k = 0; k < 9; ++k) {
+            sg_mm3(Ds[k], X, T);
+            sg_mm3(As, dX[k], U);
+            for (int e = 0; e < 9; ++e)
+                dX[k][e] = (T[e] + U[e]) / j;
+        }
+        sg_mm3(As, X, T);
+        for (int e = 0; e < 9; ++e)
+            X[e] = (e % 4 == 0 ? 1.0 : 0.0) + T[e] / j;
+    }
+    for (int q = 0; q < s; ++q) {
+        for (int k = 0; k < 9; ++k) {
+            sg_mm3(X, dX[k], T);
+            sg_mm3(dX[k], X, U);
+            for (int e = 0; e < 9; ++e)
+                dX[k][e] = T[e] + U[e];
+        }
+        sg_mm3(X, X, T);
+        for (int e = 0; e < 9; ++e)
+            X[e] = T[e];
+    }
+    return 1;
+}
+
+/* LU with partial pivoting of the n x n matrix a (in place); 0 if a pivot is zero or not finite. */
+static int sg_lu(double *a, int n, int *piv)
+{
+    for (int c = 0; c < n; ++c) {
+        int r = c;
+        double best = fabs(a[n * c + c]);
+        for (int i = c + 1; i < n; ++i)
+            if (fabs(a[n * i + c]) > best) {
+                best = fabs(a[n * i + c]);
+                r = i;
+            }
+        if (!(best > 0.0) || !isfinite(best))
+            return 0;
+        piv[c] = r;
+        if (r != c)
+            for (int j = 0; j < n; ++j) {
+                double t = a[n * c + j];
+                a[n * c + j] = a[n * r + j];
+                a[n * r + j] = t;
+            }
+        for (int i = c + 1; i < n; ++i) {
+            double m = a[n * i + c] / a[n * c + c];
+            a[n * i + c] = m;
+            for (int j = c + 1; j < n; ++j)
+                a[n * i + j] -= m * a[n * c + j];
+        }
+    }
+    return 1;
+}
+
+/* Solve with the factors for m right-hand sides b (n x m, row-major), in place.  The row swaps of
+   sg_lu moved whole rows, multipliers included, so all of them are applied to b first (as LAPACK). */
+static void sg_lu_solve(const double *a, int n, const int *piv, double *b, int m)
+{
+    for (int c = 0; c < n; ++c)
+        if (piv[c] != c)
+            for (int j = 0; j < m; ++j) {
+                double t = b[m * c + j];
+                b[m * c + j] = b[m * piv[c] + j];
+                b[m * piv[c] + j] = t;
+            }
+    for (int c = 0; c < n; ++c)
+        for (int i = c + 1; i < n; ++i)
+            for (int j = 0; j < m; ++j)
+                b[m * i + j] -= a[n * i + c] * b[m * c + j];
+    for (int c = n - 1; c >= 0; --c)
+        for (int j = 0; j < m; ++j) {
+            double v = b[m * c + j];
+            for (int k = c + 1; k < n; ++k)
+                v -= a[n * c + k] * b[m * k + j];
+            b[m * c + j] = v / a[n * c + c];
+        }
+}
+
+static double sg_scaled_norm(const double *R, const double *scale)
+{
+    double r = 0.0;
+    for (int k = 0; k < 8; ++k) {
+        double v = fabs(R[k]) / scale[k];
+        if (!(v <= r))          /* NaN makes the norm infinite */
+            r = isfinite(v) ? v : INFINITY;
+    }
+    return r;
+}
+
+/* R = y - xp - h f_inel(y) (values only). */
+static void sg_residual(const double *y, const double *xp, const double *L, const double *p, double h, double *R)
+{
+    double el[8], inel[8];
+    SG_RATE_PARTS(1, y, L, p, 0, el, inel);
+    for (int k = 0; k < 8; ++k)
+        R[k] = y[k] - xp[k] - h * inel[k];
+}
+
+/*
+ * One step for n points.  Outputs per point i: x_new (8), T (6), dx_dL (8x9), dT_dL (6x9),
+ * status[4 i ..]: converged (0/1), Newton iterations, Jacobian evaluations, residual evaluations;
+ * residual[i]: final scaled residual.  With tangent = 0 the tangents are NaN.
+ */
+void SG_STEP_NAME(long n, const double *restrict x_n, const double *restrict L_all, double h,
+                  const double *restrict p, long p_stride, double tol, long max_iterations, long tangent,
+                  double *restrict x_out, double *restrict T_out, double *restrict dx_dL, double *restrict dT_dL,
+                  long *restrict status, double *restrict residual)
+{
+    static const double eye8[64] = {1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0,
+                                    0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0,
+                                    0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 1};
+    double D[9][9];
+    for (int k = 0; k < 9; ++k) {            /* h times the deviatoric part of e_(k/3) (x) e_(k%3) */
+        for (int e = 0; e < 9; ++e)
+            D[k][e] = 0.0;
+        D[k][k] = h;
+        if (k % 4 == 0)
+            for (int e = 0; e < 9; e += 4)
+                D[k][e] -= h / 3.0;
+    }
+    for (long i = 0; i < n; ++i) {
+        const double *x = x_n + 8 * i, *L = L_all + 9 * i, *pi = p + p_stride * i;
+        double *xo = x_out + 8 * i, *To = T_out + 6 * i, *dxo = dx_dL + 72 * i, *dTo = dT_dL + 54 * i;
+        long *st = status + 4 * i;
+        st[0] = 0; st[1] = 0; st[2] = 0; st[3] = 0;
+
+        /* 1. predictor and its L-derivative */
+        double trL = L[0] + L[4] + L[8], A[9], F[9], dF[9][9], B[9], FB[9], Bp[9], BFt[9], T1[9], T2[9];
+        for (int e = 0; e < 9; ++e)
+            A[e] = h * (L[e] - (e % 4 == 0 ? trL / 3.0 : 0.0));
+        int ok = sg_expm_frechet(A, (const double (*)[9])D, F, dF);
+        for (int k = 0; k < 6; ++k) {
+            B[3 * sg_sym_i[k] + sg_sym_j[k]] = x[1 + k];
+            B[3 * sg_sym_j[k] + sg_sym_i[k]] = x[1 + k];
+        }
+        double xp[8], dxp[72];
+        for (int e = 0; e < 72; ++e)
+            dxp[e] = 0.0;
+        sg_mm3(F, B, FB);
+        sg_mmt3(FB, F, Bp);
+        sg_mmt3(B, F, BFt);
+        xp[0] = x[0] * exp(h * trL);
+        for (int k = 0; k < 6; ++k)
+            xp[1 + k] = Bp[3 * sg_sym_i[k] + sg_sym_j[k]];
+        xp[7] = x[7];
+        dxp[0] = dxp[4] = dxp[8] = xp[0] * h;
+        for (int q = 0; q < 9; ++q) {
+            sg_mm3(dF[q], BFt, T1);
+            sg_mmt3(FB, dF[q], T2);
+            for (int k = 0; k < 6; ++k) {
+                int e = 3 * sg_sym_i[k] + sg_sym_j[k];
+                dxp[9 * (1 + k) + q] = T1[e] + T2[e];
+            }
+        }
+        if (!ok)
+            for (int k = 0; k < 8; ++k)
+                xp[k] = NAN;
+
+        /* 2. corrector: Newton with halving */
+        double y[8], scale[8], f[8], J[64], JL[72], M[64], R[8], dy[8], trial[8], Rt[8];
+        int piv[8];
+        for (int k = 0; k < 8; ++k) {
+            y[k] = xp[k];
+            scale[k] = fabs(xp[k]) + 1e-8;
+        }
+        double r = INFINITY;
+        int converged = 0;
+        if (max_iterations < 0)
+            max_iterations = 0;
+        for (long it = 0; it <= max_iterations; ++it) {
+            SG_INELASTIC_JAC(1, y, L, pi, 0, f, J, JL);
+            st[2] += 1;
+            for (int k = 0; k < 8; ++k)
+                R[k] = y[k] - xp[k] - h * f[k];
+            r = sg_scaled_norm(R, scale);
+            if (r <= tol) {
+                converged = 1;
+                break;
+            }
+            if (it == max_iterations || !isfinite(r))
+                break;
+            for (int e = 0; e < 64; ++e)
+                M[e] = eye8[e] - h * J[e];
+            if (!sg_lu(M, 8, piv))
+                break;
+            for (int k = 0; k < 8; ++k)
+                dy[k] = -R[k];
+            sg_lu_solve(M, 8, piv, dy, 1);
+            double lam = 1.0;
+            int accepted = 0;
+            for (int q = 0; q <= SG_MAX_HALVINGS; ++q) {
+                for (int k = 0; k < 8; ++k)
+                    trial[k] = y[k] + lam * dy[k];
+                sg_residual(trial, xp, L, pi, h, Rt);
+                st[3] += 1;
+                if (sg_scaled_norm(Rt, scale) < r) {
+                    accepted = 1;
+                    break;
+                }
+                lam *= 0.5;
+            }
+            for (int k = 0; k < 8; ++k)     /* no decrease: the smallest step anyway (as numpy) */
+                y[k] = accepted ? trial[k] : y[k] + lam * dy[k];
+            st[1] += 1;
+        }
+        residual[i] = r;
+
+        /* 3. projection Be / det(Be)^(1/3) and its derivative */
+        double Y[9];
+        for (int k = 0; k < 6; ++k) {
+            Y[3 * sg_sym_i[k] + sg_sym_j[k]] = y[1 + k];
+            Y[3 * sg_sym_j[k] + sg_sym_i[k]] = y[1 + k];
+        }
+        double c0 = Y[4] * Y[8] - Y[5] * Y[7], c1 = Y[5] * Y[6] - Y[3] * Y[8], c2 = Y[3] * Y[7] - Y[4] * Y[6];
+        double det = Y[0] * c0 + Y[1] * c1 + Y[2] * c2;
+        int finite = 1;
+        for (int k = 0; k < 8; ++k)
+            finite &= isfinite(y[k]);
+        double dproj[64];
+        for (int e = 0; e < 64; ++e)
+            dproj[e] = eye8[e];
+        if (finite && det > 0.0) {
+            double s = cbrt(det), Binv[9];
+            Binv[0] = c0 / det; Binv[3] = c1 / det; Binv[6] = c2 / det;
+            Binv[1] = (Y[2] * Y[7] - Y[1] * Y[8]) / det; Binv[4] = (Y[0] * Y[8] - Y[2] * Y[6]) / det;
+            Binv[7] = (Y[1] * Y[6] - Y[0] * Y[7]) / det; Binv[2] = (Y[1] * Y[5] - Y[2] * Y[4]) / det;
+            Binv[5] = (Y[2] * Y[3] - Y[0] * Y[5]) / det; Binv[8] = (Y[0] * Y[4] - Y[1] * Y[3]) / det;
+            double g[6];
+            for (int k = 0; k < 6; ++k)
+                g[k] = Binv[3 * sg_sym_i[k] + sg_sym_j[k]] * (k < 3 ? 1.0 : 2.0);
+            for (int k = 0; k < 8; ++k)
+                xo[k] = (k >= 1 && k <= 6) ? y[k] / s : y[k];
+            for (int a = 0; a < 6; ++a)
+                for (int b = 0; b < 6; ++b)
+                    dproj[8 * (1 + a) + 1 + b] = ((a == b ? 1.0 : 0.0) - y[1 + a] * g[b] / 3.0) / s;
+        } else {
+            converged = 0;
+            for (int k = 0; k < 8; ++k)
+                xo[k] = NAN;
+        }
+        double dT_dx[48];
+        SG_STRESS_JAC(1, xo, pi, 0, To, dT_dx);
+
+        /* consistent tangent: (I - h df/dx) dy = dxp + h df/dL, then the projection.  J and JL are
+           those of y: every exit from the Newton loop follows an evaluation at the final y. */
+        if (tangent) {
+            double rhs[72];
+            for (int e = 0; e < 64; ++e)
+                M[e] = eye8[e] - h * J[e];
+            for (int e = 0; e < 72; ++e)
+                rhs[e] = dxp[e] + h * JL[e];
+            if (sg_lu(M, 8, piv)) {
+                sg_lu_solve(M, 8, piv, rhs, 9);
+            } else {
+                for (int e = 0; e < 72; ++e)
+                    rhs[e] = NAN;
+            }
+            for (int a = 0; a < 8; ++a)
+                for (int q = 0; q < 9; ++q) {
+                    double v = 0.0;
+                    for (int b = 0; b < 8; ++b)
+                        v += dproj[8 * a + b] * rhs[9 * b + q];
+                    dxo[9 * a + q] = v;
+                }
+            for (int a = 0; a < 6; ++a)
+                for (int q = 0; q < 9; ++q) {
+                    double v = 0.0;
+                    for (int b = 0; b < 8; ++b)
+                        v += dT_dx[8 * a + b] * dxo[9 * b + q];
+                    dTo[9 * a + q] = v;
+                }
+        } else {
+            for (int e = 0; e < 72; ++e)
+                dxo[e] = NAN;
+            for (int e = 0; e < 54; ++e)
+                dTo[e] = NAN;
+        }
+        for (int k = 0; k < 8; ++k)
+            converged &= isfinite(xo[k]);
+        st[0] = converged;
+    }
+}

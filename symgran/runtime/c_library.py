@@ -1,0 +1,194 @@
+"""The generated C module (``generated/<model>_c.c``), compiled on demand and called on numpy arrays.
+
+``CLibrary(model)`` compiles the C file that ``symgran generate`` wrote beside
+the numpy module (cached by source text, ``codegen.compile``), checks that
+the library's source hash is the numpy module's (a stale C file is refused),
+and offers the numpy module's functions with the same batch-first
+signatures: ``rhs``, ``rate_parts``, ``inelastic_jac``, ``rhs_jac``,
+``stress``, ``stress_jac``, ``energetics``, ``energy``, ``outputs``.  The
+loop over points runs in C; with ``threads > 1`` a large batch is split into
+chunks that run concurrently (ctypes releases the GIL).  Parameters may be
+one vector for all points or one per point.
+
+Like the numpy module, these are unchecked kernels: ``Model``'s checked
+calls validate states and parameters.  Shapes are checked here, because C
+would read past a short array.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CLibrary", "c_source_path"]
+
+_WIDTH = {"x": 8, "L": 9}
+_MIN_CHUNK = 2048  # points per thread below which splitting costs more than it saves
+
+
+def c_source_path(model) -> Path:
+    return Path(model.numpy.__file__).with_name(f"{model.name}_c.c")
+
+
+class CLibrary:
+    def __init__(self, model, threads: int = 1, compiler: str | None = None):
+        from ..codegen.compile import CompileError, compile_source
+        src = c_source_path(model)
+        if not src.exists():
+            raise CompileError(f"{src}: missing; run `symgran generate {model.name}`")
+        if not hasattr(model.numpy, "C_SIGNATURES"):
+            raise CompileError(f"{model.numpy.__file__} predates the C module; run `symgran generate {model.name}`")
+        self.path = compile_source(src.read_text(), f"{model.name}_c", compiler)
+        self._lib = ctypes.CDLL(str(self.path))
+        built = (ctypes.c_char * 65).in_dll(self._lib, f"{model.name}_source_hash").value.decode()
+        if built != model.numpy.SOURCE_HASH:
+            raise CompileError(f"{src} was generated from source {built[:12]}..., the numpy module from "
+                               f"{model.numpy.SOURCE_HASH[:12]}...; run `symgran generate {model.name}`")
+        if int(threads) < 1:
+            raise ValueError(f"threads = {threads!r}: must be an integer >= 1")
+        self.threads = int(threads)
+        self.n_p = len(model.parameter_names)
+        self.kind = "generated C"
+        self._signatures = model.numpy.C_SIGNATURES
+        self._fns = {}
+        for name, (args, shapes) in self._signatures.items():
+            fn = getattr(self._lib, f"{model.name}_{name}")
+            fn.restype = None
+            fn.argtypes = ([ctypes.c_long] + [ctypes.c_void_p] * len(args) + [ctypes.c_long]
+                           + [ctypes.c_void_p] * len(shapes))
+            self._fns[name] = fn
+        self._pool = None
+        self._model_name, self._compiler, self._source = model.name, compiler, src
+        self._step = None
+
+    def __getstate__(self):
+        raise TypeError("CLibrary holds a loaded shared library; pickle the Model and build it in the worker")
+
+    # -- the call ---------------------------------------------------------------
+    def _call(self, name, *arrays):
+        args, shapes = self._signatures[name]
+        flat, batches = [], []
+        for a, arr in zip(args, arrays):
+            arr = np.asarray(arr, dtype=float)
+            w = _WIDTH.get(a, self.n_p)
+            if arr.ndim == 0 or arr.shape[-1] != w:
+                raise ValueError(f"{name}: argument {a} has shape {arr.shape}; its last axis must have length {w}")
+            flat.append(arr)
+            if not (a == "p" and arr.ndim == 1):
+                batches.append(arr.shape[:-1])
+        batch = batches[0] if all(b == batches[0] for b in batches) else np.broadcast_shapes(*batches)
+        n = math.prod(batch)
+        for k, (a, arr) in enumerate(zip(args, flat)):
+            if not (a == "p" and arr.ndim == 1):
+                if arr.shape[:-1] != batch:
+                    arr = np.broadcast_to(arr, batch + arr.shape[-1:])
+                flat[k] = np.ascontiguousarray(arr).reshape(n, arr.shape[-1])
+            elif not arr.flags.c_contiguous:
+                flat[k] = np.ascontiguousarray(arr)
+        p_stride = 0 if flat[-1].ndim == 1 else self.n_p
+        outs = [np.empty((n, math.prod(s))) for s in shapes]
+        fn = self._fns[name]
+        if n < 2 * _MIN_CHUNK or self.threads == 1:
+            fn(n, *[a.ctypes.data for a in flat], p_stride, *[o.ctypes.data for o in outs])
+        else:
+            list(self._executor().map(lambda c: self._run(fn, c[0], c[1], flat, p_stride, outs), self._chunks(n)))
+        result = tuple(o.reshape(batch + tuple(s)) for o, s in zip(outs, shapes))
+        return result[0] if len(result) == 1 else result
+
+    @staticmethod
+    def _run(fn, start, stop, flat, p_stride, outs):
+        """Points start..stop-1: each pointer moves by start rows (a shared p does not move)."""
+        ptrs = [a.ctypes.data + (0 if a.ndim == 1 else 8 * start * a.shape[1]) for a in flat]
+        fn(stop - start, *ptrs, p_stride, *[o.ctypes.data + 8 * start * o.shape[1] for o in outs])
+
+    def _chunks(self, n):
+        k = min(self.threads, max(1, n // _MIN_CHUNK))
+        edges = [n * j // k for j in range(k + 1)]
+        return list(zip(edges[:-1], edges[1:]))
+
+    def _executor(self):
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads)
+        return self._pool
+
+    # -- the fused implicit step -------------------------------------------------
+    def _step_function(self):
+        """The generated kernels and ``integrate/material_point.c`` in one library (built once)."""
+        if self._step is None:
+            from ..codegen.compile import compile_source
+            step_c = Path(__file__).resolve().parents[1] / "integrate" / "material_point.c"
+            m = self._model_name
+            text = (self._source.read_text() + f"\n#define SG_INELASTIC_JAC {m}_inelastic_jac\n"
+                    f"#define SG_RATE_PARTS {m}_rate_parts\n#define SG_STRESS_JAC {m}_stress_jac\n"
+                    f"#define SG_STEP_NAME {m}_material_point_step\n" + step_c.read_text())
+            lib = ctypes.CDLL(str(compile_source(text, f"{m}_step", self._compiler)))
+            fn = getattr(lib, f"{m}_material_point_step")
+            fn.restype = None
+            fn.argtypes = ([ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p,
+                            ctypes.c_long, ctypes.c_double, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 6)
+            self._step = (lib, fn)
+        return self._step[1]
+
+    def material_point_step(self, x_n, L, h, p, tol, max_iterations, tangent):
+        """The fused C step for x_n (n, 8), L (n, 9): x, T, dx/dL, dT/dL, status (n, 4), residual.
+
+        status columns: converged, Newton iterations, Jacobian and residual evaluations.
+        """
+        fn = self._step_function()
+        x_n = np.ascontiguousarray(x_n, dtype=float)
+        L = np.ascontiguousarray(L, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        n = x_n.shape[0]
+        if x_n.shape != (n, 8) or L.shape != (n, 9) or p.shape[-1] != self.n_p or p.ndim > 2 or (
+                p.ndim == 2 and p.shape[0] != n):
+            raise ValueError(f"material_point_step: x {x_n.shape}, L {L.shape}, p {p.shape}; expected (n, 8), "
+                             f"(n, 9) and ({self.n_p},) or (n, {self.n_p})")
+        p_stride = 0 if p.ndim == 1 else self.n_p
+        outs = [np.empty((n, 8)), np.empty((n, 6)), np.empty((n, 8, 9)), np.empty((n, 6, 9)),
+                np.zeros((n, 4), dtype=np.int64), np.empty(n)]
+        if ctypes.sizeof(ctypes.c_long) != 8:
+            outs[4] = np.zeros((n, 4), dtype=np.int32)
+
+        def run(start, stop):
+            pp = p.ctypes.data + (0 if p.ndim == 1 else 8 * start * self.n_p)
+            ptr = [o.ctypes.data + o.itemsize * start * (o.size // max(n, 1)) for o in outs]
+            fn(stop - start, x_n.ctypes.data + 64 * start, L.ctypes.data + 72 * start, float(h), pp, p_stride,
+               float(tol), int(max_iterations), int(bool(tangent)), *ptr)
+
+        chunks = self._chunks(n) if self.threads > 1 and n >= 2 * _MIN_CHUNK else [(0, n)]
+        if len(chunks) == 1:
+            run(0, n)
+        else:
+            list(self._executor().map(lambda c: run(*c), chunks))
+        return tuple(outs)
+
+    # -- the numpy module's interface -------------------------------------------
+    def rhs(self, x, L, p):
+        return self._call("rhs", x, L, p)
+
+    def rate_parts(self, x, L, p):
+        return self._call("rate_parts", x, L, p)
+
+    def inelastic_jac(self, x, L, p):
+        return self._call("inelastic_jac", x, L, p)
+
+    def rhs_jac(self, x, L, p):
+        return self._call("rhs_jac", x, L, p)
+
+    def stress(self, x, p):
+        return self._call("stress", x, p)
+
+    def stress_jac(self, x, p):
+        return self._call("stress_jac", x, p)
+
+    def energetics(self, x, L, p):
+        return self._call("energetics", x, L, p)
+
+    def energy(self, x, p):
+        return self._call("energy", x, p)
+
+    def outputs(self, x, L, p):
+        return self._call("outputs", x, L, p)

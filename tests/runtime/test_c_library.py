@@ -1,0 +1,160 @@
+"""The generated C module: agrees with the numpy module everywhere, refuses stale code, falls back loudly."""
+import shutil
+
+import numpy as np
+import pytest
+
+from symgran.codegen.compile import CompileError
+from symgran.codegen.generate import default_generated_dir
+from symgran.runtime import Model
+from symgran.runtime.c_library import CLibrary
+from tests.conftest import random_states, table5_state
+
+
+@pytest.fixture(autouse=True)
+def private_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path_factory.getbasetemp() / "symgran_cache"))
+
+
+def _inputs(seed=3, n=400):
+    """Random admissible states, plus the kinks: J_se = 1, zero L, phi_s near 0 and phi_J."""
+    rng = np.random.default_rng(seed)
+    X = random_states(rng, n)
+    X[:20, 0] = 1.0
+    X[20:30, 7] = 1e-9
+    X[30:40, 7] = 0.64 * (1 - 1e-12)
+    L = rng.normal(size=(n, 9))
+    L[40:60] = 0.0
+    return X, L
+
+
+def max_deviation(lib, numpy_module, P, X, L):
+    """Largest |C - numpy| / max over points of |numpy|, entry by entry, over every exported function and
+    block; inf where C and numpy disagree on which entries are non-finite."""
+    worst = 0.0
+    for name, (args, _) in numpy_module.C_SIGNATURES.items():
+        call = (X, L, P) if "L" in args else (X, P)
+        a, b = getattr(numpy_module, name)(*call), getattr(lib, name)(*call)
+        for u, v in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,)):
+            assert u.shape == v.shape, name
+            fin = np.isfinite(u)
+            if not np.array_equal(fin, np.isfinite(v)) or not np.array_equal(u[~fin], v[~fin]):
+                return np.inf
+            u2, v2 = np.where(fin, u, 0.0).reshape(len(u), -1), np.where(fin, v, 0.0).reshape(len(v), -1)
+            scale = np.maximum(np.max(np.abs(u2), axis=0), 1e-300)
+            worst = max(worst, float(np.max(np.abs(u2 - v2) / scale)))
+    return worst
+
+
+def _near_table5(seed=5, n=300):
+    """States and velocity gradients of the paper's paths: Table 5 perturbed, |L| <= 1/s."""
+    rng = np.random.default_rng(seed)
+    X = np.tile(table5_state(), (n, 1))
+    X[:, 1:7] += 1e-3 * rng.normal(size=(n, 6))
+    X[:, 0] = 1 - rng.uniform(0, 2e-2, n)
+    X[:, 7] = rng.uniform(0.55, 0.63, n)
+    L = rng.uniform(-1, 1, size=(n, 9))
+    return X, L
+
+
+@pytest.mark.parametrize("name", ["granular", "granular_as_printed"])
+def test_c_agrees_with_numpy_on_every_function_and_kink(name):
+    """Far from equilibrium rates reach 1e10 and cancel, so agreement there is to 1e-9 of each entry's scale."""
+    m = Model(name)
+    lib, P = m.c_library(), m.parameters()
+    assert max_deviation(lib, m.numpy, P, *_near_table5()) < 1e-11
+    assert max_deviation(lib, m.numpy, P, *_inputs()) < 1e-9
+
+
+def _copy_generated(tmp_path, edit=None):
+    for suffix in ("_numpy.py", "_c.c"):
+        shutil.copy(default_generated_dir() / f"granular{suffix}", tmp_path / f"granular{suffix}")
+    if edit:
+        c = tmp_path / "granular_c.c"
+        c.write_text(edit(c.read_text()))
+    return Model("granular", directory=tmp_path)
+
+
+def _break_rhs(text):
+    """Flip the sign of the J_se rate in granular_rhs: a deliberately wrong model."""
+    start = text.index("void granular_rhs(")
+    k = text.index("sg_fi[0] = ", start) + len("sg_fi[0] = ")
+    end = text.index(";", k)
+    return text[:k] + "-(" + text[k:end] + ")" + text[end:]
+
+
+def test_a_broken_c_module_is_caught_by_the_agreement_check(tmp_path):
+    m = _copy_generated(tmp_path, _break_rhs)
+    assert max_deviation(CLibrary(m), m.numpy, m.parameters(), *_near_table5()) > 0.5
+
+
+def test_a_stale_c_module_is_refused(tmp_path):
+    h = Model("granular").numpy.SOURCE_HASH
+    m = _copy_generated(tmp_path, lambda t: t.replace(f'source_hash[] = "{h}"', f'source_hash[] = "{"0" * 64}"'))
+    with pytest.raises(CompileError, match="generated from source 000000000000.*symgran generate granular"):
+        CLibrary(m)
+
+
+def test_missing_c_module_is_named(tmp_path):
+    m = _copy_generated(tmp_path)
+    (tmp_path / "granular_c.c").unlink()
+    with pytest.raises(CompileError, match="granular_c.c: missing"):
+        CLibrary(m)
+
+
+def test_broadcasting_per_point_parameters_and_threads(model, P):
+    lib = model.c_library()
+    X, L = _inputs(n=5)
+    # one L for all points, one state for all L's
+    np.testing.assert_array_equal(lib.rhs(X, L[0], P), model.numpy.rhs(X, L[0], P))
+    np.testing.assert_array_equal(lib.rhs(X[0], L, P), np.stack([lib.rhs(X[0], l, P) for l in L]))
+    # a parameter vector per point is the same as separate calls
+    Ps = np.tile(P, (5, 1))
+    Ps[:, model.parameter_names.index("kappa_c")] *= np.linspace(0.5, 2.0, 5)
+    f, J, JL = lib.rhs_jac(X, L, Ps)
+    for k in range(5):
+        fk, Jk, JLk = lib.rhs_jac(X[k], L[k], Ps[k])
+        np.testing.assert_array_equal(f[k], fk)
+        np.testing.assert_array_equal(J[k], Jk)
+    assert not np.allclose(f, lib.rhs(X, L, P))
+    # batch shapes beyond one axis, and unbatched energy is a scalar array
+    assert lib.stress(X.reshape(5, 1, 8), P).shape == (5, 1, 6)
+    assert lib.energy(X[0], P).shape == ()
+    # threads split the batch and give the same numbers
+    Xb, Lb = _inputs(n=9000)
+    a = model.c_library(threads=2).rhs_jac(Xb, Lb, P)
+    b = lib.rhs_jac(Xb, Lb, P)
+    for u, v in zip(a, b):
+        np.testing.assert_array_equal(u, v)
+
+
+@pytest.mark.parametrize("args, match", [
+    ((np.zeros(7), np.zeros(9)), "argument x has shape \\(7,\\); its last axis must have length 8"),
+    ((np.zeros(8), np.zeros((2, 3))), "argument L has shape \\(2, 3\\); its last axis must have length 9"),
+    ((np.zeros((2, 8)), np.zeros((3, 9))), "shape mismatch"),
+])
+def test_bad_shapes_are_named(model, P, args, match):
+    with pytest.raises(ValueError, match=match):
+        model.c_library().rhs(*args, P)
+
+
+def test_short_parameter_vector_is_named(model, P):
+    with pytest.raises(ValueError, match="argument p has shape"):
+        model.c_library().stress(np.ones(8), P[:-1])
+
+
+def test_without_a_compiler_the_kernels_fall_back_and_say_so_once(monkeypatch, tmp_path):
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    m = Model("granular")
+    with pytest.warns(RuntimeWarning, match="cannot run the C compiler.*using the generated numpy kernels"):
+        backend = m.kernels()
+    assert backend is m.numpy
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")      # decided, and said, once per Model
+        assert m.kernels() is m.numpy
+        assert m.kernels(fallback="casadi") is m.casadi_backend()
+    with pytest.raises(ValueError, match="threads = 0"):
+        monkeypatch.delenv("CC")
+        CLibrary(m, threads=0)
