@@ -53,7 +53,7 @@ class StepResult:
     iterations: np.ndarray   # (N,) Newton iterations
     residual: np.ndarray     # (N,) final scaled residual
     message: str
-    njev: int = 0            # generated Jacobian evaluations (batched calls)
+    njev: int = 0            # generated Jacobian evaluations (batched calls; the fused C step: most at one point)
     nfev: int = 0
 
     @property
@@ -242,6 +242,8 @@ def material_point_update(numpy_module, x_n, L, h, p, tol=1e-10, max_iterations=
     L = np.broadcast_to(np.atleast_2d(np.asarray(L, dtype=float)), (x_n.shape[0], 9)).copy()
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"step size h = {h!r} must be finite and > 0")
+    if hasattr(numpy_module, "material_point_step"):     # the generated C library: the fused C step
+        return _fused_update(numpy_module, x_n, L, h, p, tol, max_iterations, tangent)
     xp, dxp = _predictor(x_n, L, h)
     scale = np.abs(xp) + 1e-8
     counters = {"nfev": 0}
@@ -273,10 +275,22 @@ def material_point_update(numpy_module, x_n, L, h, p, tol=1e-10, max_iterations=
     dT_dL = dT_dx @ dx_dL
     bad = ~converged | ~np.all(np.isfinite(x_new), axis=1)
     converged = converged & ~bad
-    if np.all(converged):
-        message = "converged"
-    else:
-        k = int(np.flatnonzero(~converged)[0])
-        message = (f"{int((~converged).sum())} of {n} points did not converge in {max_iterations} Newton "
-                   f"iterations; first: index {k}, scaled residual {res[k]:.3g}, state {x_n[k].tolist()}")
+    message = _message(converged, res, x_n, max_iterations)
     return StepResult(x_new, T, dx_dL, dT_dL, converged, iterations, res, message, njev, counters["nfev"])
+
+
+def _message(converged, res, x_n, max_iterations):
+    if np.all(converged):
+        return "converged"
+    k = int(np.flatnonzero(~converged)[0])
+    return (f"{int((~converged).sum())} of {len(converged)} points did not converge in {max_iterations} Newton "
+            f"iterations; first: index {k}, scaled residual {res[k]:.3g}, state {x_n[k].tolist()}")
+
+
+def _fused_update(lib, x_n, L, h, p, tol, max_iterations, tangent):
+    """The same algorithm in C, one pass per point (``material_point.c``); njev, nfev: the most at one point."""
+    x_new, T, dx_dL, dT_dL, status, res = lib.material_point_step(x_n, L, h, p, tol, max_iterations, tangent)
+    converged = status[:, 0].astype(bool)
+    message = _message(converged, res, x_n, max_iterations)
+    return StepResult(x_new, T, dx_dL, dT_dL, converged, status[:, 1].astype(int), res, message,
+                      int(status[:, 2].max(initial=0)), int(status[:, 2].max(initial=0) + status[:, 3].max(initial=0)))

@@ -70,13 +70,13 @@ def _substep(model, x, L_at, t_mid, t_new, h, u, fd, P, target_fun, tol, max_ite
     """((x_new, u), L, ok, message) for one substep; Newton on u when quantities are held."""
     if fd is None:
         L = L_at(t_mid, None)
-        res = material_point_update(model.casadi_backend(), x, L, h, P, tangent=False)
+        res = material_point_update(model.kernels(fallback="casadi"), x, L, h, P, tangent=False)
         return (res.x[0], None), L, bool(res.converged[0]), res.message
     target = np.array(target_fun(t_new)).ravel()
     scale = max(float(np.max(np.abs(target))), 1e-12)
     for it in range(max_iterations):
         L = L_at(t_mid, u)
-        res = material_point_update(model.casadi_backend(), x, L, h, P)
+        res = material_point_update(model.kernels(fallback="casadi"), x, L, h, P)
         if not res.converged[0]:
             return (x, u), L, False, f"material-point update: {res.message}"
         R = fd.weights @ res.stress[0] - target

@@ -9,18 +9,24 @@ from symgran.runtime.tensors import sym_matrix
 from tests.conftest import random_states, simple_shear_L, table5_state
 
 
+@pytest.fixture(params=["numpy", "fused C"])
+def kernels(request, model):
+    """The numpy algorithm on the generated numpy module, or the fused C step on the generated C."""
+    return model.numpy if request.param == "numpy" else model.c_library()
+
+
 def B_of(x):
     return sym_matrix(np.asarray(x)[..., 1:7])
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_pure_rotation_gives_R_B_RT_exactly(model, P, seed):
+def test_pure_rotation_gives_R_B_RT_exactly(kernels, model, P, seed):
     rng = np.random.default_rng(seed)
     x = random_states(rng, 1, expanded_fraction=0.0)[0]
     w = rng.normal(size=3)
     W = np.array([[0, w[0], w[1]], [-w[0], 0, w[2]], [-w[1], -w[2], 0]])
     h = 0.7
-    r = material_point_update(model.numpy, x, W.ravel(), h, P)
+    r = material_point_update(kernels, x, W.ravel(), h, P)
     R = expm(h * W)
     expected = R @ B_of(x) @ R.T
     assert r.success and r.iterations[0] == 0
@@ -28,7 +34,7 @@ def test_pure_rotation_gives_R_B_RT_exactly(model, P, seed):
     assert r.x[0, 0] == x[0] and r.x[0, 7] == x[7]
 
 
-def test_det_B_is_exactly_one_after_a_step(model, P):
+def test_det_B_is_exactly_one_after_a_step(kernels, model, P):
     rng = np.random.default_rng(5)
     # steady-shear-like states, distorted, and general velocity gradients
     X = np.tile(table5_state(mirror=True), (50, 1))
@@ -38,43 +44,45 @@ def test_det_B_is_exactly_one_after_a_step(model, P):
     X[:, 1:7] = np.column_stack([S[:, 0, 0], S[:, 1, 1], S[:, 2, 2], S[:, 0, 1], S[:, 0, 2], S[:, 1, 2]])
     L = rng.normal(scale=0.5, size=(50, 9))
     L[:, [0, 4, 8]] -= np.sum(L[:, [0, 4, 8]], axis=1, keepdims=True) / 3 + 0.05   # compressive: stays in contact
-    r = material_point_update(model.numpy, X, L, 1e-2, P)
+    r = material_point_update(kernels, X, L, 1e-2, P)
     assert r.success
     dets = np.linalg.det(np.array([B_of(x) for x in r.x]))
-    assert np.max(np.abs(dets - 1)) <= 4 * np.finfo(float).eps   # exact to round-off of det itself
+    # exact to round-off: the projection's det and cbrt, six divisions, and this det itself (numpy's LU
+    # det gives <= 4 eps here, the fused C step's cofactor det <= 6 eps)
+    assert np.max(np.abs(dets - 1)) <= 8 * np.finfo(float).eps
 
 
-def test_batch_equals_single_points(model, P):
+def test_batch_equals_single_points(kernels, model, P):
     rng = np.random.default_rng(6)
     X = random_states(rng, 5, expanded_fraction=0.0)
     L = rng.normal(scale=0.5, size=(5, 9))
-    r = material_point_update(model.numpy, X, L, 1e-2, P)
+    r = material_point_update(kernels, X, L, 1e-2, P)
     for k in range(5):
-        s = material_point_update(model.numpy, X[k], L[k], 1e-2, P)
+        s = material_point_update(kernels, X[k], L[k], 1e-2, P)
         np.testing.assert_allclose(s.x[0], r.x[k], rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(s.dx_dL[0], r.dx_dL[k], rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("h", [1e-3, 1e-2, 0.1])
-def test_tangent_matches_finite_differences_of_the_whole_step(model, P, h):
+def test_tangent_matches_finite_differences_of_the_whole_step(kernels, model, P, h):
     rng = np.random.default_rng(7)
     x = table5_state(mirror=True)
     L = simple_shear_L(0.758618) + 0.05 * rng.normal(size=9)
-    r = material_point_update(model.numpy, x, L, h, P)
+    r = material_point_update(kernels, x, L, h, P)
     fd = np.zeros((8, 9))
     fdT = np.zeros((6, 9))
     for j in range(9):
         e = np.zeros(9)
         e[j] = 1e-6
-        up = material_point_update(model.numpy, x, L + e, h, P, tangent=False)
-        dn = material_point_update(model.numpy, x, L - e, h, P, tangent=False)
+        up = material_point_update(kernels, x, L + e, h, P, tangent=False)
+        dn = material_point_update(kernels, x, L - e, h, P, tangent=False)
         fd[:, j] = (up.x[0] - dn.x[0]) / 2e-6
         fdT[:, j] = (up.stress[0] - dn.stress[0]) / 2e-6
     np.testing.assert_allclose(r.dx_dL[0], fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd)))
     np.testing.assert_allclose(r.dT_dL[0], fdT, rtol=1e-5, atol=1e-6 * np.max(np.abs(fdT)))
 
 
-def test_first_order_convergence_under_step_refinement(model, P):
+def test_first_order_convergence_under_step_refinement(kernels, model, P):
     """Shear reversal from the mirrored steady state (the Fig. 3 start): error ~ h."""
     x0 = table5_state(mirror=True)
     L = simple_shear_L(0.758618)
@@ -85,7 +93,7 @@ def test_first_order_convergence_under_step_refinement(model, P):
     for n in (50, 100, 200, 400, 800):
         x = x0.copy()
         for _ in range(n):
-            r = material_point_update(model.numpy, x, L, t_end / n, P, tangent=False)
+            r = material_point_update(kernels, x, L, t_end / n, P, tangent=False)
             assert r.success
             x = r.x[0]
         errors.append(np.max(np.abs(x - ref) / (np.abs(ref) + 1e-6)))
@@ -95,27 +103,27 @@ def test_first_order_convergence_under_step_refinement(model, P):
     assert 0.9 < orders[-1] < 1.15, (errors, orders)
 
 
-def test_failed_points_are_reported_not_raised(model, P):
+def test_failed_points_are_reported_not_raised(kernels, model, P):
     x = np.tile(table5_state(mirror=True), (3, 1))
     L = np.tile(simple_shear_L(0.758618), (3, 1))
     L[1] *= 1e7   # an absurd rate in one point
-    r = material_point_update(model.numpy, x, L, 1.0, P, max_iterations=30)
+    r = material_point_update(kernels, x, L, 1.0, P, max_iterations=30)
     assert r.converged[0] and r.converged[2] and not r.converged[1]
     assert "1 of 3 points did not converge" in r.message and "index 1" in r.message
     assert not r.success
 
 
-def test_a_diverging_point_does_not_raise(model, P):
+def test_a_diverging_point_does_not_raise(kernels, model, P):
     x = np.tile(table5_state(mirror=True), (2, 1))
     L = np.tile(simple_shear_L(0.758618), (2, 1))
     L[1] *= 1e9
-    r = material_point_update(model.numpy, x, L, 1.0, P)
+    r = material_point_update(kernels, x, L, 1.0, P)
     assert r.converged[0] and not r.converged[1]
 
 
-def test_bad_step_size_is_rejected(model, P):
+def test_bad_step_size_is_rejected(kernels, model, P):
     with pytest.raises(ValueError, match="step size h = 0.0 must be finite and > 0"):
-        material_point_update(model.numpy, table5_state(), simple_shear_L(1.0), 0.0, P)
+        material_point_update(kernels, table5_state(), simple_shear_L(1.0), 0.0, P)
 
 
 def test_newton_solves_a_closed_form_problem_and_counts_work():
