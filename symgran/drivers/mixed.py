@@ -79,18 +79,23 @@ class _Step:
                                 "ode": dl * ca.substitute(ode, ts, t_of_tau), "alg": ca.substitute(alg, ts, t_of_tau)}
         self._name, self._opts, self._built = name, opts, {}
 
-    def integrator(self, sigma, single):
-        """IDAS on the branch sigma over tau in [0, 1]: one output (``single``) or ``chunk`` outputs; built once."""
-        key = (sigma, single)
+    def integrator(self, sigma, n_out=1):
+        """IDAS on the branch sigma over tau in [0, 1] with n_out equally spaced outputs; built once per n_out.
+
+        A run of aligned output points uses ``chunk`` outputs per call and the
+        step's last, shorter run one call of its own length: each IDAS call
+        restarts the integrator (about 1.5 ms at rtol 1e-12), each build costs 6 ms.
+        """
+        key = (sigma, n_out)
         if key not in self._built:
-            grid = [1.0] if single else np.arange(1, self.chunk + 1) / self.chunk
-            tag = f"{_BRANCH_NAMES[sigma]}_{'single' if single else 'chunk'}"
+            grid = np.arange(1, n_out + 1) / n_out
+            tag = f"{_BRANCH_NAMES[sigma]}_{n_out}"
             self._built[key] = ca.integrator(f"{self._name}_{tag}", "idas", self._dae[sigma], 0.0, grid, self._opts)
         return self._built[key]
 
 
 def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
-                   rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=40,
+                   rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=200,
                    t0=0.0, J0=1.0, gamma0=0.0):
     """Integrate steps whose L is prescribed except for the rates freed by the held quantities.
 
@@ -104,7 +109,10 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     path (start time, det F and ∫L12 dt).  ``rtol`` defaults tighter than for
     strain paths: the freed rates are excluded from IDAS's error test
     (``suppress_algebraic``), and the held stresses stay on target to about
-    1e-10 relative with rtol = 1e-12.
+    1e-10 relative with rtol = 1e-12.  Each IDAS call covers ``chunk`` output
+    points, at each of which the branch is checked; a call restarts IDAS, so
+    a larger chunk is faster (Fig. 5: 0.47 s at 40, 0.28 s at 200) and a
+    branch switch discards at most one chunk of integration.
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
@@ -191,11 +199,8 @@ class _Run:
         stalled = 0
         while pending:
             aligned = abs((pending[0] - t) - dt_out) <= 1e-9 * max(dt_out, 1e-300)
-            n = dae.chunk
-            if aligned and len(pending) >= n:
-                ts, integ, delta = np.array(pending[:n]), dae.integrator(sigma, False), pending[n - 1] - t
-            else:
-                ts, integ, delta = np.array(pending[:1]), dae.integrator(sigma, True), pending[0] - t
+            n = min(dae.chunk, len(pending)) if aligned else 1
+            ts, integ, delta = np.array(pending[:n]), dae.integrator(sigma, n), pending[n - 1] - t
             X, Z = self._integrate(k, step, dae, integ, sigma, t, x, z, delta)
             cs = np.array(dae.c_fun(ts.reshape(1, -1), Z.T)).ravel() if sigma is not None else None
             bad = np.flatnonzero(sigma * cs < -self._c_tol(Z[-1])) if sigma is not None else []
@@ -205,7 +210,7 @@ class _Run:
                 x_prev, z_prev = (x, z) if j == 0 else (X[j - 1], Z[j - 1])
                 self._accept(dae, k, ts[:j], X[:j], Z[:j])
                 del pending[:j]
-                t_new, x, z = self._crossing(k, step, dae, dae.integrator(sigma, True), sigma, t_prev, x_prev,
+                t_new, x, z = self._crossing(k, step, dae, dae.integrator(sigma), sigma, t_prev, x_prev,
                                              z_prev, ts[j] - t_prev)
                 stalled = stalled + 1 if t_new <= t_prev else 0
                 if stalled > 2:
@@ -252,7 +257,7 @@ class _Run:
 
     def _idas_failure(self, k, step, dae, sigma, t, x, z, delta, exc):
         """Locate the last state IDAS reaches before failing, and decide solvability there."""
-        single = dae.integrator(sigma, True)
+        single = dae.integrator(sigma)
         lo, x_lo, z_lo = 0.0, x, z
         width = delta
         for _ in range(30):

@@ -188,10 +188,12 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
     L_prescribed = np.asarray(L_prescribed, dtype=float).reshape(9)
     fd = FreeDirections.for_held(held, model.stress_names, directions)
     k = len(fd.names)
-    _, dT = model.numpy.stress_jac(x, P)
+    # the generated C (the numpy module's own program, so the same kink convention), else numpy
+    kern = model.kernels()
+    T, dT = kern.stress_jac(x, P)
     dTh = fd.weights @ dT                                         # (k, 8)
     # rows in units of 1/s: stress rates over the held stresses' magnitude
-    row_scale = max(float(np.max(np.abs(fd.weights @ model.numpy.stress(x, P)))), 1e-300)
+    row_scale = max(float(np.max(np.abs(fd.weights @ T))), 1e-300)
     rate_scale = max(np.max(np.abs(L_prescribed)), 1e-3)
     rate0 = np.zeros(k) if target_rate is None else np.asarray(target_rate, dtype=float).reshape(k)
     I3 = np.eye(3).reshape(9)
@@ -201,7 +203,7 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
 
     def F_L(L):
         """(i) at L and its L-Jacobian, from the generated rhs_jac (kink convention: README)."""
-        f, _, dfdL = model.numpy.rhs_jac(x, L, P)
+        f, _, dfdL = kern.rhs_jac(x, L, P)
         return (dTh @ f - rate0) / row_scale, dTh @ dfdL / row_scale
 
     def F(u):
@@ -264,7 +266,7 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
     pdot_rows = -np.sum(dT[[model.stress_names.index(n) for n in ("T11", "T22", "T33")]], axis=0) / 3.0
 
     def pdot(c):
-        return float(pdot_rows @ model.numpy.rhs(x, shifted(L0, c), P))
+        return float(pdot_rows @ kern.rhs(x, shifted(L0, c), P))
 
     g0 = pdot(0.0)
     s_minus = (g0 - pdot(-h)) / h
