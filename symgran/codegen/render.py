@@ -281,27 +281,60 @@ def _c_signatures(progs: ProgramSet) -> str:
 
 
 def _c_function(model, name, doc, args, prog: Program, spec_names, printer):
+    """One batch loop.  Assignments that depend on parameters only are computed by a helper, once per
+    call for a shared p (p_stride = 0) or once per point otherwise, so the loop does not repeat them
+    (gcc cannot hoist a call such as tan() or pow() itself: they may set errno)."""
     widths = {"x": len(spec_names["x"]), "L": len(spec_names["L"])}
     used = _used_names(prog)
+    pnames = set(spec_names["p"])
+    constant, varying = [], []
+    const_names = set()
+    for s, e in prog.assignments:
+        if {q.name for q in e.free_symbols} <= pnames | const_names:
+            constant.append((s, e))
+            const_names.add(s.name)
+        else:
+            varying.append((s, e))
+
+    def unpack(arg, ptr, wanted):
+        return [f"const double {printer.doprint(sp.Symbol(n))} = {ptr}[{i}];"
+                for i, n in enumerate(spec_names[arg]) if n in wanted]
+
+    parts = []
+    n_const = len(constant)
+    if constant:
+        const_used = set().union(*({q.name for q in e.free_symbols} for _, e in constant))
+        lines = unpack("p", "sg_pi", const_used)
+        lines += [f"const double {s.name} = {printer.doprint(e)};" for s, e in constant]
+        lines += [f"sg_w[{k}] = {s.name};" for k, (s, _) in enumerate(constant)]
+        parts.append(f"static void {model}_{name}_parameters(const double *restrict sg_pi, double *restrict sg_w)\n"
+                     f"{{\n" + textwrap.indent("\n".join(lines), " " * 4) + "\n}\n\n")
     params = ["long sg_n"] + [f"const double *restrict sg_{a}" for a in args] + ["long sg_p_stride"]
     params += [f"double *restrict sg_{b.name}" for b in prog.blocks]
-    body = [f"const double *sg_pi = sg_p + sg_p_stride * sg_i;"]
+    varying_used = set().union(*({q.name for q in sp.sympify(e).free_symbols} for e in
+                                 [e for _, e in varying] + [e for b in prog.blocks for e in b.exprs]))
+    body = ["const double *sg_pi = sg_p + sg_p_stride * sg_i;"]
+    if constant:
+        body.append(f"if (sg_p_stride != 0 && sg_i > 0)\n    {model}_{name}_parameters(sg_pi, sg_w);")
+        body += [f"const double {s.name} = sg_w[{k}];" for k, (s, _) in enumerate(constant)
+                 if s.name in varying_used]
     for a in args:
-        base = "sg_pi" if a == "p" else f"sg_{a} + {widths[a]} * sg_i"
-        if a != "p":
-            body.append(f"const double *sg_{a}i = {base};")
-        ptr = "sg_pi" if a == "p" else f"sg_{a}i"
-        body += [f"const double {printer.doprint(sp.Symbol(n))} = {ptr}[{i}];"
-                 for i, n in enumerate(spec_names[a]) if n in used]
-    body += [f"const double {s.name} = {printer.doprint(e)};" for s, e in prog.assignments]
+        if a == "p":
+            body += unpack("p", "sg_pi", used & varying_used)
+        else:
+            body.append(f"const double *sg_{a}i = sg_{a} + {widths[a]} * sg_i;")
+            body += unpack(a, f"sg_{a}i", used)
+    body += [f"const double {s.name} = {printer.doprint(e)};" for s, e in varying]
     for b in prog.blocks:
         size = len(b.exprs)
         body.append(f"double *sg_{b.name}i = sg_{b.name} + {size} * sg_i;")
         body += [f"sg_{b.name}i[{k}] = {printer.doprint(e)};" for k, e in enumerate(b.exprs)]
     inner = textwrap.indent("\n".join(body), " " * 8)
-    return (f"/* {name}: {doc}. */\n"
-            f"void {model}_{name}({', '.join(params)})\n{{\n"
-            f"    for (long sg_i = 0; sg_i < sg_n; ++sg_i) {{\n{inner}\n    }}\n}}\n")
+    head = f"    double sg_w[{n_const}];\n    {model}_{name}_parameters(sg_p, sg_w);\n" if constant else ""
+    parts.append(f"/* {name}: {doc}. */\n"
+                 f"void {model}_{name}({', '.join(params)})\n{{\n{head}"
+                 f"    for (long sg_i = 0; sg_i < sg_n; ++sg_i) {{\n{inner}\n    }}\n}}\n")
+    return "".join(parts)
 
 
 def render_c(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str) -> str:

@@ -5,7 +5,8 @@ the numpy module (cached by source text, ``codegen.compile``), checks that
 the library's source hash is the numpy module's (a stale C file is refused),
 and offers the numpy module's functions with the same batch-first
 signatures: ``rhs``, ``rate_parts``, ``inelastic_jac``, ``rhs_jac``,
-``stress``, ``stress_jac``, ``energetics``, ``energy``, ``outputs``.  The
+``stress``, ``stress_jac``, ``energetics``, ``energy``, ``outputs``, each
+with an optional ``out=`` (the caller's output arrays, reused).  The
 loop over points runs in C; with ``threads > 1`` a large batch is split into
 chunks that run concurrently (ctypes releases the GIL).  Parameters may be
 one vector for all points or one per point.
@@ -68,7 +69,7 @@ class CLibrary:
         raise TypeError("CLibrary holds a loaded shared library; pickle the Model and build it in the worker")
 
     # -- the call ---------------------------------------------------------------
-    def _call(self, name, *arrays):
+    def _call(self, name, *arrays, out=None):
         args, shapes = self._signatures[name]
         flat, batches = [], []
         for a, arr in zip(args, arrays):
@@ -89,7 +90,7 @@ class CLibrary:
             elif not arr.flags.c_contiguous:
                 flat[k] = np.ascontiguousarray(arr)
         p_stride = 0 if flat[-1].ndim == 1 else self.n_p
-        outs = [np.empty((n, math.prod(s))) for s in shapes]
+        outs = self._outputs(name, shapes, batch, n, out)
         fn = self._fns[name]
         if n < 2 * _MIN_CHUNK or self.threads == 1:
             fn(n, *[a.ctypes.data for a in flat], p_stride, *[o.ctypes.data for o in outs])
@@ -97,6 +98,25 @@ class CLibrary:
             list(self._executor().map(lambda c: self._run(fn, c[0], c[1], flat, p_stride, outs), self._chunks(n)))
         result = tuple(o.reshape(batch + tuple(s)) for o, s in zip(outs, shapes))
         return result[0] if len(result) == 1 else result
+
+    @staticmethod
+    def _outputs(name, shapes, batch, n, out):
+        """Fresh output arrays, or the caller's (reused buffers save the page faults of a large batch)."""
+        if out is None:
+            return [np.empty((n, math.prod(s))) for s in shapes]
+        out = out if isinstance(out, (tuple, list)) else (out,)
+        if len(out) != len(shapes):
+            raise ValueError(f"{name}: out has {len(out)} arrays; the function returns {len(shapes)}")
+        flat = []
+        for k, (o, s) in enumerate(zip(out, shapes)):
+            want = batch + tuple(s)
+            if not (isinstance(o, np.ndarray) and o.shape == want and o.dtype == np.float64
+                    and o.flags.c_contiguous and o.flags.writeable):
+                got = (o.shape, o.dtype) if isinstance(o, np.ndarray) else type(o).__name__
+                raise ValueError(f"{name}: out[{k}] must be a writeable C-contiguous float64 array of shape "
+                                 f"{want}, got {got}")
+            flat.append(o.reshape(n, math.prod(s)))
+        return flat
 
     @staticmethod
     def _run(fn, start, stop, flat, p_stride, outs):
@@ -166,29 +186,29 @@ class CLibrary:
         return tuple(outs)
 
     # -- the numpy module's interface -------------------------------------------
-    def rhs(self, x, L, p):
-        return self._call("rhs", x, L, p)
+    def rhs(self, x, L, p, out=None):
+        return self._call("rhs", x, L, p, out=out)
 
-    def rate_parts(self, x, L, p):
-        return self._call("rate_parts", x, L, p)
+    def rate_parts(self, x, L, p, out=None):
+        return self._call("rate_parts", x, L, p, out=out)
 
-    def inelastic_jac(self, x, L, p):
-        return self._call("inelastic_jac", x, L, p)
+    def inelastic_jac(self, x, L, p, out=None):
+        return self._call("inelastic_jac", x, L, p, out=out)
 
-    def rhs_jac(self, x, L, p):
-        return self._call("rhs_jac", x, L, p)
+    def rhs_jac(self, x, L, p, out=None):
+        return self._call("rhs_jac", x, L, p, out=out)
 
-    def stress(self, x, p):
-        return self._call("stress", x, p)
+    def stress(self, x, p, out=None):
+        return self._call("stress", x, p, out=out)
 
-    def stress_jac(self, x, p):
-        return self._call("stress_jac", x, p)
+    def stress_jac(self, x, p, out=None):
+        return self._call("stress_jac", x, p, out=out)
 
-    def energetics(self, x, L, p):
-        return self._call("energetics", x, L, p)
+    def energetics(self, x, L, p, out=None):
+        return self._call("energetics", x, L, p, out=out)
 
-    def energy(self, x, p):
-        return self._call("energy", x, p)
+    def energy(self, x, p, out=None):
+        return self._call("energy", x, p, out=out)
 
-    def outputs(self, x, L, p):
-        return self._call("outputs", x, L, p)
+    def outputs(self, x, L, p, out=None):
+        return self._call("outputs", x, L, p, out=out)

@@ -1,4 +1,4 @@
-"""The numpy and CasADi printers: coverage of the model's nodes, unsupported nodes, numeric agreement."""
+"""The numpy, CasADi and C printers: coverage of the model's nodes, unsupported nodes, numeric agreement."""
 import dataclasses
 from pathlib import Path
 
@@ -304,3 +304,78 @@ def test_three_argument_logic_prints_with_casadi(cond):
     ref = eval_sympy(expr, xv, yv)
     numpy.testing.assert_allclose(eval_numpy(expr, xv, yv), ref, rtol=1e-15)  # numpy side is fine
     numpy.testing.assert_allclose(eval_casadi(expr, xv, yv), ref, rtol=1e-15)
+
+
+# -- (d) the C printer: the same cases, compiled once ----------------------------------------------
+
+C_LOGIC = [sp.Piecewise((x + y, c), (x - y, True)) for c in
+           (sp.And(x > 0, y > 0), sp.Or(x > 1, y > 1), sp.Not(x > y), sp.And(x > 0, y > 0, x < y))]
+
+
+@pytest.fixture(scope="module")
+def c_functions(tmp_path_factory):
+    """Every test expression as ``double e_k(double x, double y)`` in one compiled library."""
+    import ctypes
+
+    from symgran.codegen.c_printer import SymgranCPrinter
+    from symgran.codegen.compile import compile_source
+    exprs = ([random_case(s)[0] for s in RANDOM_SEEDS] + HANDPICKED + [e for e, *_ in NONFINITE_UNSELECTED]
+             + C_LOGIC)
+    printer = SymgranCPrinter()
+    text = "#include <math.h>\n" + "".join(f"double e_{k}(double x, double y) {{ return {printer.doprint(e)}; }}\n"
+                                           for k, e in enumerate(exprs))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SYMGRAN_CACHE", str(tmp_path_factory.mktemp("cache")))
+        lib = ctypes.CDLL(str(compile_source(text, "printer_cases")))
+    table = {}
+    for k, e in enumerate(exprs):
+        fn = getattr(lib, f"e_{k}")
+        fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double, ctypes.c_double]
+        table[e] = fn
+    return table
+
+
+def eval_c(table, expr, xv, yv):
+    return numpy.array([table[expr](float(a), float(b)) for a, b in zip(numpy.ravel(xv), numpy.ravel(yv))])
+
+
+@pytest.mark.parametrize("seed", RANDOM_SEEDS)
+def test_c_random_expressions_agree_with_sympy(c_functions, seed):
+    expr, (xv, yv), ref = random_case(seed)
+    numpy.testing.assert_allclose(eval_c(c_functions, expr, xv, yv), ref, rtol=1e-12, atol=1e-300,
+                                  err_msg=f"C: {expr}")
+
+
+@pytest.mark.parametrize("i", range(len(HANDPICKED)))
+def test_c_handpicked_expressions_agree_with_sympy(c_functions, i):
+    expr = HANDPICKED[i]
+    xv, yv = numpy.random.default_rng(100 + i).uniform(0.2, 2.5, size=(2, 8))
+    numpy.testing.assert_allclose(eval_c(c_functions, expr, xv, yv), eval_sympy(expr, xv, yv), rtol=1e-12,
+                                  atol=1e-300)
+
+
+@pytest.mark.parametrize("expr, xv, yv, expected", NONFINITE_UNSELECTED)
+def test_c_unselected_nonfinite_branch_does_not_leak(c_functions, expr, xv, yv, expected):
+    got = eval_c(c_functions, expr, [xv], [yv])[0]
+    assert numpy.isfinite(got) and got == pytest.approx(expected, rel=1e-15, abs=0)
+
+
+@pytest.mark.parametrize("i", range(len(C_LOGIC)))
+def test_c_logic_agrees(c_functions, i):
+    xv, yv = numpy.array([0.5, -0.5, 2.0, 0.3, 3.0]), numpy.array([0.7, 0.2, -1.0, 0.1, 0.0])
+    numpy.testing.assert_allclose(eval_c(c_functions, C_LOGIC[i], xv, yv), eval_sympy(C_LOGIC[i], xv, yv),
+                                  rtol=1e-15)
+
+
+def test_c_printer_rules():
+    from symgran.codegen.c_printer import SymgranCPrinter
+    c = SymgranCPrinter()
+    assert c.doprint(x ** 3) == "((x)*(x)*(x))"
+    assert c.doprint(x ** -2) == "(1.0/((x)*(x)))"
+    assert c.doprint(sp.sqrt(x)) == "sqrt(x)"
+    assert "pow(x, 0.3" in c.doprint(x ** sp.Rational(3, 10))
+    assert c.doprint(PosPow(x, 1)) == "((x) > 0 ? (x) : 0.0)"
+    with pytest.raises(NotImplementedError, match="final True"):
+        c.doprint(sp.Piecewise((x, x > 0)))
+    with pytest.raises(Exception):        # strict: an unknown function is refused, not printed
+        c.doprint(sp.besselj(0, x))

@@ -158,3 +158,32 @@ def test_without_a_compiler_the_kernels_fall_back_and_say_so_once(monkeypatch, t
     with pytest.raises(ValueError, match="threads = 0"):
         monkeypatch.delenv("CC")
         CLibrary(m, threads=0)
+
+
+def test_outputs_into_the_callers_arrays(model, P):
+    lib = model.c_library()
+    X, L = _near_table5(n=7)
+    out = (np.empty((7, 8)), np.empty((7, 8, 8)), np.empty((7, 8, 9)))
+    res = lib.rhs_jac(X, L, P, out=out)
+    for r, o, ref in zip(res, out, lib.rhs_jac(X, L, P)):
+        assert np.shares_memory(r, o)
+        np.testing.assert_array_equal(o, ref)
+    with pytest.raises(ValueError, match=r"out\[1\] must be a writeable C-contiguous float64 array of shape "
+                                         r"\(7, 8, 8\), got \(\(7, 8, 9\)"):
+        lib.rhs_jac(X, L, P, out=(out[0], out[2], out[2]))
+    with pytest.raises(ValueError, match="out has 1 arrays; the function returns 3"):
+        lib.rhs_jac(X, L, P, out=out[0])
+    with pytest.raises(ValueError, match="C-contiguous"):
+        lib.rhs(X, L, P, out=np.empty((8, 7)).T)
+
+
+def test_parameter_only_subexpressions_follow_per_point_parameters(model, P):
+    """The loop computes parameter-only terms once for a shared p: a per-point p must recompute them."""
+    lib = model.c_library()
+    X, L = _near_table5(n=3)
+    Ps = np.tile(P, (3, 1))
+    Ps[1, model.parameter_names.index("zeta1_deg")] += 2.0   # enters through tan(): a parameter-only term
+    f = lib.outputs(X, L, Ps)
+    for k in range(3):
+        np.testing.assert_array_equal(f[k], lib.outputs(X[k], L[k], Ps[k]))
+    assert not np.array_equal(f[1], lib.outputs(X[1], L[1], P))
