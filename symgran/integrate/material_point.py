@@ -289,7 +289,7 @@ def _message(converged, res, x_n, max_iterations):
 
 def _fused_update(lib, x_n, L, h, p, tol, max_iterations, tangent):
     """The same algorithm in C, one pass per point (``material_point.c``); njev, nfev: the most at one point."""
-    x_new, T, dx_dL, dT_dL, status, res = lib.material_point_step(x_n, L, h, p, tol, max_iterations, tangent)
+    x_new, T, dx_dL, dT_dL, res, status = lib.material_point_step(x_n, L, h, p, tol, max_iterations, tangent)
     converged = status[:, 0].astype(bool)
     message = _message(converged, res, x_n, max_iterations)
     return StepResult(x_new, T, dx_dL, dT_dL, converged, status[:, 1].astype(int), res, message,

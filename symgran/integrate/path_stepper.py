@@ -37,19 +37,32 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
     state = np.concatenate([x, [J0, gamma0]])
     u = np.zeros(len(held)) if fd is not None else None
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
-
-    def L_at(t, u):
-        L = np.array(Lp_fun(t)).ravel()
-        return L if fd is None else L + fd.E.T @ u
-
-    L_out.append(L_at(t0, u)[None])
+    # every substep's times first, so that L(t) and the targets are one vectorised CasADi call each
+    h_all, t_starts = [], []
     t = t0
     for t_out in grid:
         h = (t_out - t) / substeps
         for _ in range(substeps):
-            t_mid, t_new = t + 0.5 * h, t + h
-            r, L, ok, msg = _substep(model, x, L_at, t_mid, t_new, h, u, fd, P, target_fun if fd else None,
-                                     tol, max_iterations)
+            h_all.append(h)
+            t_starts.append(t)
+            t = t + h
+    h_all, t_starts = np.array(h_all), np.array(t_starts)
+    t_mid = (t_starts + 0.5 * h_all).reshape(1, -1)
+    Lp_all = np.array(Lp_fun(np.concatenate([[[t0]], t_mid], axis=1))).T         # row 0: t0, then midpoints
+    targets_all = (np.array(target_fun((t_starts + h_all).reshape(1, -1))).T if fd is not None else None)
+
+    def L_at(k, u):
+        L = Lp_all[k]
+        return L if fd is None else L + fd.E.T @ u
+
+    L_out.append(L_at(0, u)[None])
+    t, k = t0, 0
+    for t_out in grid:
+        for _ in range(substeps):
+            h = h_all[k]
+            k += 1
+            r, L, ok, msg = _substep(model, x, lambda u, k=k: L_at(k, u), h, u, fd, P,
+                                     targets_all[k - 1] if fd is not None else None, tol, max_iterations)
             if not ok:
                 raise PathError(f"implicit step failed in {step.label or 'unnamed'} at t = {t!r} (h = {h!r}), "
                                 f"state {x.tolist()}: {msg}",
@@ -58,7 +71,7 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
                 u = r[1]
             x = r[0]
             state = np.concatenate([x, [state[8] * np.exp(h * (L[0] + L[4] + L[8])), state[9] + h * L[1]]])
-            t = t_new
+            t = t + h
         T_out.append(np.array([t_out]))
         X_out.append(state[None])
         L_out.append(L[None])
@@ -66,17 +79,17 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
     return _partial(model, P, T_out, X_out, L_out, S_out)
 
 
-def _substep(model, x, L_at, t_mid, t_new, h, u, fd, P, target_fun, tol, max_iterations):
+def _substep(model, x, L_of_u, h, u, fd, P, target, tol, max_iterations):
     """((x_new, u), L, ok, message) for one substep; Newton on u when quantities are held."""
+    kernels = model.kernels(fallback="casadi")
     if fd is None:
-        L = L_at(t_mid, None)
-        res = material_point_update(model.kernels(fallback="casadi"), x, L, h, P, tangent=False)
+        L = L_of_u(None)
+        res = material_point_update(kernels, x, L, h, P, tangent=False)
         return (res.x[0], None), L, bool(res.converged[0]), res.message
-    target = np.array(target_fun(t_new)).ravel()
     scale = max(float(np.max(np.abs(target))), 1e-12)
     for it in range(max_iterations):
-        L = L_at(t_mid, u)
-        res = material_point_update(model.kernels(fallback="casadi"), x, L, h, P)
+        L = L_of_u(u)
+        res = material_point_update(kernels, x, L, h, P)
         if not res.converged[0]:
             return (x, u), L, False, f"material-point update: {res.message}"
         R = fd.weights @ res.stress[0] - target

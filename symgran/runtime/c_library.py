@@ -153,7 +153,7 @@ class CLibrary:
         return self._step[1]
 
     def material_point_step(self, x_n, L, h, p, tol, max_iterations, tangent):
-        """The fused C step for x_n (n, 8), L (n, 9): x, T, dx/dL, dT/dL, status (n, 4), residual.
+        """The fused C step for x_n (n, 8), L (n, 9): x, T, dx/dL, dT/dL, residual, status (n, 4).
 
         status columns: converged, Newton iterations, Jacobian and residual evaluations.
         """
@@ -167,23 +167,41 @@ class CLibrary:
             raise ValueError(f"material_point_step: x {x_n.shape}, L {L.shape}, p {p.shape}; expected (n, 8), "
                              f"(n, 9) and ({self.n_p},) or (n, {self.n_p})")
         p_stride = 0 if p.ndim == 1 else self.n_p
-        outs = [np.empty((n, 8)), np.empty((n, 6)), np.empty((n, 8, 9)), np.empty((n, 6, 9)),
-                np.zeros((n, 4), dtype=np.int64), np.empty(n)]
-        if ctypes.sizeof(ctypes.c_long) != 8:
-            outs[4] = np.zeros((n, 4), dtype=np.int32)
+        # one buffer for the double outputs, so that a small batch pays for two pointers, not seven
+        widths = (8, 6, 72, 54, 1)
+        buf = np.empty((n, sum(widths)))
+        status = np.zeros((n, 4), dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
+        offsets = np.cumsum((0,) + widths[:-1])
+        base, sbase, xb, Lb, pb = (buf.ctypes.data, status.ctypes.data, x_n.ctypes.data, L.ctypes.data,
+                                   p.ctypes.data)
 
         def run(start, stop):
-            pp = p.ctypes.data + (0 if p.ndim == 1 else 8 * start * self.n_p)
-            ptr = [o.ctypes.data + o.itemsize * start * (o.size // max(n, 1)) for o in outs]
-            fn(stop - start, x_n.ctypes.data + 64 * start, L.ctypes.data + 72 * start, float(h), pp, p_stride,
-               float(tol), int(max_iterations), int(bool(tangent)), *ptr)
+            row = 8 * sum(widths) * start
+            ptr = [base + row + 8 * int(o) * (stop - start) for o in offsets]
+            fn(stop - start, xb + 64 * start, Lb + 72 * start, float(h), pb + (8 * start * self.n_p if p_stride else 0),
+               p_stride, float(tol), int(max_iterations), int(bool(tangent)), *ptr[:4],
+               sbase + status.itemsize * 4 * start, ptr[4])
 
         chunks = self._chunks(n) if self.threads > 1 and n >= 2 * _MIN_CHUNK else [(0, n)]
         if len(chunks) == 1:
             run(0, n)
         else:
             list(self._executor().map(lambda c: run(*c), chunks))
-        return tuple(outs)
+        return self._split(buf, chunks, widths) + (status,)
+
+    @staticmethod
+    def _split(buf, chunks, widths):
+        """The outputs as arrays: each chunk of ``buf`` holds its rows block by block (x, T, dx/dL, dT/dL, r)."""
+        flat = buf.reshape(-1)
+        total = sum(widths)
+        parts = [[] for _ in widths]
+        for start, stop in chunks:
+            m, at = stop - start, total * start
+            for k, w in enumerate(widths):
+                parts[k].append(flat[at:at + m * w].reshape(m, w))
+                at += m * w
+        x, T, dx, dT, r = (np.concatenate(p) if len(p) > 1 else p[0] for p in parts)
+        return x, T, dx.reshape(-1, 8, 9), dT.reshape(-1, 6, 9), r.reshape(-1)
 
     # -- the numpy module's interface -------------------------------------------
     def rhs(self, x, L, p, out=None):
