@@ -6,7 +6,8 @@
   re-evaluated at 50 digits from the SymPy expressions;
 * d(det Be)/dt = 0 to round-off;
 * Jacobians against central finite differences at smooth points;
-* numpy and CasADi backends agree.
+* numpy and CasADi backends agree;
+* the generated C agrees with the generated numpy (when a C compiler runs).
 """
 from __future__ import annotations
 
@@ -15,10 +16,10 @@ import time
 import numpy as np
 
 from ..runtime.tensors import sym_matrix
-from .result import FAIL, PASS, CheckResult
+from .result import FAIL, NOT_RUN, PASS, CheckResult
 
 __all__ = ["sample_domain", "check_falsification", "check_determinant_rate", "check_jacobians",
-           "check_backends"]
+           "check_backends", "check_c_library"]
 
 
 def B_matrices(X):
@@ -208,3 +209,44 @@ def check_backends(numpy_module, casadi_functions, P, n=200, seed=3) -> CheckRes
     status = PASS if worst <= 1e-6 else FAIL
     return CheckResult("numpy and CasADi agree", "numerical", status, worst, "" if status == PASS else where,
                        f"{n} samples; normwise mixed tolerance 1e-6 (see docstring)", time.perf_counter() - t0)
+
+
+def check_c_library(numpy_module, c_library, P, n=2000, seed=4) -> CheckResult:
+    """The generated C against the generated numpy: every exported function, on the sampled domain.
+
+    Both print the same SymPy program, so they differ only by the order of
+    floating-point operations (products for small powers, loop-invariant
+    parameter terms): entry by entry, within 1e-9 of that entry's largest
+    magnitude over the samples, and non-finite in exactly the same places.
+    ``c_library`` is a ``CLibrary``, or the exception that building it raised
+    (then the check is not run: the C library is optional).
+    """
+    t0 = time.perf_counter()
+    name = "numpy and generated C agree"
+    if isinstance(c_library, Exception):
+        return CheckResult(name, "numerical", NOT_RUN, where=str(c_library), seconds=time.perf_counter() - t0)
+    rng = np.random.default_rng(seed)
+    X, L = sample_domain(rng, n, P[numpy_module.PARAMETER_NAMES.index("phi_J")])
+    worst, where = 0.0, ""
+    with np.errstate(all="ignore"):
+        for fn, (args, _) in numpy_module.C_SIGNATURES.items():
+            call = (X, L, P) if "L" in args else (X, P)
+            a, b = getattr(numpy_module, fn)(*call), getattr(c_library, fn)(*call)
+            for k, (u, v) in enumerate(zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,))):
+                u, v = u.reshape(n, -1), v.reshape(n, -1)
+                fin = np.isfinite(u)
+                same_nonfinite = (u == v) | (np.isnan(u) & np.isnan(v))     # inf of one sign, or NaN, in both
+                mismatch = np.any((fin != np.isfinite(v)) | (~fin & ~same_nonfinite), axis=1)
+                if np.any(mismatch):
+                    i = int(np.flatnonzero(mismatch)[0])
+                    return CheckResult(name, "numerical", FAIL, np.inf, f"{fn} output {k}: non-finite pattern differs "
+                                       f"at x={X[i].tolist()}", seconds=time.perf_counter() - t0)
+                u, v = np.where(fin, u, 0.0), np.where(fin, v, 0.0)
+                err = np.abs(u - v) / np.maximum(np.max(np.abs(u), axis=0), 1e-300)
+                if err.size and err.max() > worst:
+                    i, j = np.unravel_index(np.argmax(err), err.shape)
+                    worst, where = float(err[i, j]), f"{fn} output {k}, entry {j}, at x={X[i].tolist()}"
+    status = PASS if worst <= 1e-9 else FAIL
+    return CheckResult(name, "numerical", status, worst, "" if status == PASS else where,
+                       f"{n} samples, every C function; entrywise tolerance 1e-9 of the entry's scale",
+                       time.perf_counter() - t0)

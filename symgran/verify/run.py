@@ -9,7 +9,7 @@ import numpy as np
 from ..codegen.generate import check_models, default_derivations_dir, default_generated_dir
 from ..runtime.model import Model
 from ..symbolic.loader import load_model_spec
-from .numerical import check_backends, check_determinant_rate, check_falsification, check_jacobians
+from .numerical import check_backends, check_c_library, check_determinant_rate, check_falsification, check_jacobians
 from .precise import HighPrecisionDissipation
 from .result import FAIL, NOT_PROVED, PASS, CheckResult
 from .symbolic import check_dissipation_certificate, check_hyperelastic_reduction, check_lemmas, check_unimodularity
@@ -37,6 +37,12 @@ def verify(model="granular", derivations=None, generated=None, samples=100_000, 
     results.append(check_determinant_rate(m.numpy, P, seed=seed + 1))
     results.append(check_jacobians(m.numpy, P, seed=seed + 2))
     results.append(check_backends(m.numpy, m.casadi_functions(), P, seed=seed + 3))
+    from ..codegen.compile import CompileError
+    try:
+        c_library = m.c_library()
+    except CompileError as exc:
+        c_library = exc
+    results.append(check_c_library(m.numpy, c_library, P, seed=seed + 4))
     return results
 
 

@@ -8,7 +8,7 @@ import pytest
 import sympy as sp
 
 from symgran.codegen.generate import default_derivations_dir, default_generated_dir, write_models
-from symgran.verify import FAIL, NOT_PROVED, PASS, verify
+from symgran.verify import FAIL, NOT_PROVED, NOT_RUN, PASS, format_report, verify
 from symgran.verify.lemmas import LEMMAS, Lemma, prove, spd_lemmas
 from symgran.verify.signs import nonnegative
 from symgran.verify.symbolic import B_of
@@ -131,6 +131,34 @@ def test_hand_edited_wrong_derivative_fails_the_jacobian_check(tmp_path):
     assert results["Jacobians vs finite differences"].status == FAIL
     assert "df/dx" in results["Jacobians vs finite differences"].where
     assert results["generated code matches derivation"].status == FAIL
+
+
+def test_the_c_check_passes_and_catches_a_hand_edited_c_file(tmp_path, granular_results, monkeypatch):
+    r = granular_results["numpy and generated C agree"]
+    assert r.status == PASS and r.worst < 1e-9
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "generated"
+    shutil.copytree(default_generated_dir(), out)
+    target = out / "granular_c.c"
+    text = target.read_text()
+    start = text.index("void granular_stress(")
+    k = text.index("sg_Ti[3] = ", start) + len("sg_Ti[3] = ")
+    target.write_text(text[:k] + "1.0001*" + text[k:])       # T12 off by 1e-4
+    results = by_name(verify("granular", generated=out, samples=20_000))
+    assert results["numpy and generated C agree"].status == FAIL
+    assert "stress output 0, entry 3" in results["numpy and generated C agree"].where
+    assert results["generated code matches derivation"].status == FAIL
+
+
+def test_without_a_compiler_the_c_check_is_not_run_and_says_why(tmp_path, monkeypatch):
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    results = by_name(verify("granular", samples=20_000))
+    r = results["numpy and generated C agree"]
+    assert r.status == NOT_RUN and "cannot run the C compiler" in r.where
+    report = format_report("granular", list(results.values()))
+    assert "not-run" in report and "cannot run the C compiler" in report
+    assert report.endswith("all checks pass")      # an optional tool missing is not a failed check
 
 
 def test_lemmas_are_proved_and_a_false_lemma_is_not():
