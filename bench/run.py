@@ -74,17 +74,25 @@ def evaluation_costs(model, sizes, repeat):
         compiled_note = ""
     except CompileError as exc:
         compiled, compiled_note = None, str(exc)
+    try:
+        gen_c, gen_c2 = model.c_library(), model.c_library(threads=os.cpu_count() or 1)
+    except CompileError as exc:
+        gen_c = gen_c2 = None
+        compiled_note += f" generated C: {exc}"
     rows = []
     x1, L1 = sample_inputs(model, 1)
     numpy_calls = {"rhs": lambda x, L: model.numpy.rhs(x, L, P),
                    "rhs_dfdx": lambda x, L: model.numpy.rhs_jac(x, L, P)}
+    c_calls = {"rhs": lambda lib, x, L: lib.rhs(x, L, P), "rhs_dfdx": lambda lib, x, L: lib.rhs_jac(x, L, P)}
     for what in ("rhs", "rhs_dfdx"):
         t_np = median_time(lambda: numpy_calls[what](x1[0], L1[0]), repeat, 200)
         xd, Ld, Pd = ca.DM(x1[0]), ca.DM(L1[0]), ca.DM(P)
         t_sx = median_time(lambda: sx[what](xd, Ld, Pd), repeat, 2000)
         t_c = median_time(lambda: compiled[what](xd, Ld, Pd), repeat, 2000) if compiled else None
+        t_g = median_time(lambda: c_calls[what](gen_c, x1[0], L1[0]), repeat, 2000) if gen_c else None
         rows.append({"what": what, "N": 1, "numpy_us": t_np * 1e6, "casadi_sx_us": t_sx * 1e6,
-                     "compiled_us": None if t_c is None else t_c * 1e6})
+                     "compiled_us": None if t_c is None else t_c * 1e6,
+                     "generated_c_us": None if t_g is None else t_g * 1e6})
     for n in sizes:
         x, L = sample_inputs(model, n)
         xd, Ld, Pd = ca.DM(x.T), ca.DM(L.T), ca.DM(np.tile(P, (n, 1)).T)
@@ -99,10 +107,20 @@ def evaluation_costs(model, sizes, repeat):
                 threads = os.cpu_count() or 1
                 m_ct = compiled[what].map(n, "thread", threads)
                 t_ct = median_time(lambda: m_ct(xd, Ld, Pd), repeat)
+            t_g = t_gr = t_gt = None
+            if gen_c:
+                t_g = median_time(lambda: c_calls[what](gen_c, x, L), repeat)
+                t_gt = median_time(lambda: c_calls[what](gen_c2, x, L), repeat)
+                name = "rhs" if what == "rhs" else "rhs_jac"
+                bufs = c_calls[what](gen_c, x, L)               # the caller's buffers, reused (out=)
+                t_gr = median_time(lambda: getattr(gen_c, name)(x, L, P, out=bufs), repeat)
             rows.append({"what": what, "N": n, "numpy_ns_per_point": t_np / n * 1e9,
                          "casadi_sx_ns_per_point": t_sx / n * 1e9,
                          "compiled_ns_per_point": None if t_c is None else t_c / n * 1e9,
-                         "compiled_threads_ns_per_point": None if t_ct is None else t_ct / n * 1e9})
+                         "compiled_threads_ns_per_point": None if t_ct is None else t_ct / n * 1e9,
+                         "generated_c_ns_per_point": None if t_g is None else t_g / n * 1e9,
+                         "generated_c_reused_ns_per_point": None if t_gr is None else t_gr / n * 1e9,
+                         "generated_c_threads_ns_per_point": None if t_gt is None else t_gt / n * 1e9})
     return rows, compiled_note
 
 
@@ -116,7 +134,17 @@ def implicit_step_costs(model, sizes, repeat):
         L *= 0.1
         res = material_point_update(model.numpy, x, L, 1e-3, P)
         t = median_time(lambda: material_point_update(model.numpy, x, L, 1e-3, P), repeat)
-        rows.append({"N": n, "us_per_point": t / n * 1e6, "converged_fraction": float(np.mean(res.converged))})
+        row = {"N": n, "us_per_point": t / n * 1e6, "converged_fraction": float(np.mean(res.converged))}
+        try:
+            libs = {"fused_c": model.c_library(), "fused_c_threads": model.c_library(threads=os.cpu_count() or 1)}
+        except CompileError:
+            libs = {}
+        for key, lib in libs.items():
+            r = material_point_update(lib, x, L, 1e-3, P)
+            row[key + "_max_state_difference"] = float(np.max(np.abs(r.x - res.x)))
+            t_c = median_time(lambda: material_point_update(lib, x, L, 1e-3, P), repeat)
+            row[key + "_us_per_point"] = t_c / n * 1e6
+        rows.append(row)
     return rows
 
 
@@ -257,21 +285,29 @@ def print_table(results):
     results = {"evaluations": [], "implicit_step": [], "end_to_end": [], "comparison": [], **results}
     print(f"machine: {results['machine']}")
     print("\n1. one material point, per evaluation [us]")
-    print(f"{'':10s} {'numpy':>10s} {'casadi SX':>10s} {'compiled C':>10s}")
+    print(f"{'':10s} {'numpy':>10s} {'casadi SX':>10s} {'CasADi C':>10s} {'gen. C':>10s}")
     for r in results["evaluations"]:
         if r["N"] == 1:
             print(f"{r['what']:10s} {_fmt(r['numpy_us']):>10s} {_fmt(r['casadi_sx_us']):>10s} "
-                  f"{_fmt(r['compiled_us']):>10s}")
-    print("\n2. batches [ns per point]")
-    print(f"{'':10s} {'N':>8s} {'numpy':>10s} {'casadi SX':>10s} {'compiled C':>10s} {'C, threads':>10s}")
+                  f"{_fmt(r['compiled_us']):>10s} {_fmt(r.get('generated_c_us')):>10s}")
+    print("\n2. batches [ns per point]  (CasADi C: Function.map of CasADi's C; gen. C: symgran's C printer, "
+          "whose rhs_dfdx also writes df/dL; out=: into reused output arrays)")
+    print(f"{'':10s} {'N':>8s} {'numpy':>10s} {'casadi SX':>10s} {'CasADi C':>10s} {'threads':>10s} "
+          f"{'gen. C':>10s} {'gen. C out=':>11s} {'threads':>10s}")
     for r in results["evaluations"]:
         if r["N"] > 1:
             print(f"{r['what']:10s} {r['N']:8d} {_fmt(r['numpy_ns_per_point']):>10s} "
                   f"{_fmt(r['casadi_sx_ns_per_point']):>10s} {_fmt(r['compiled_ns_per_point']):>10s} "
-                  f"{_fmt(r.get('compiled_threads_ns_per_point')):>10s}")
-    print("\n3. implicit step with tangent [us per point]")
+                  f"{_fmt(r.get('compiled_threads_ns_per_point')):>10s} "
+                  f"{_fmt(r.get('generated_c_ns_per_point')):>10s} "
+                  f"{_fmt(r.get('generated_c_reused_ns_per_point')):>11s} "
+                  f"{_fmt(r.get('generated_c_threads_ns_per_point')):>10s}")
+    print("\n3. implicit step with tangent [us per point]  (numpy algorithm; fused C step, 1 thread and all cores)")
+    print(f"{'':12s} {'numpy':>8s} {'fused C':>8s} {'threads':>8s} {'|dx| C-numpy':>13s}")
     for r in results["implicit_step"]:
-        print(f"N = {r['N']:8d}  {_fmt(r['us_per_point']):>8s} us  (converged {r['converged_fraction']:.3f})")
+        print(f"N = {r['N']:8d} {_fmt(r['us_per_point']):>8s} {_fmt(r.get('fused_c_us_per_point')):>8s} "
+              f"{_fmt(r.get('fused_c_threads_us_per_point')):>8s} {_fmt(r.get('fused_c_max_state_difference')):>13s}"
+              f"  (converged {r['converged_fraction']:.3f})")
     print("\n4. end to end [s]")
     for r in results["end_to_end"]:
         print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}")
@@ -305,15 +341,18 @@ def plot_costs(results, png):
         sel = [r for r in rows if r["what"] == what]
         N = [r["N"] for r in sel]
         for key, label in (("numpy_ns_per_point", "numpy"), ("casadi_sx_ns_per_point", "CasADi SX"),
-                           ("compiled_ns_per_point", "compiled C"),
-                           ("compiled_threads_ns_per_point", "compiled C, threads")):
+                           ("compiled_ns_per_point", "CasADi C"),
+                           ("compiled_threads_ns_per_point", "CasADi C, threads"),
+                           ("generated_c_ns_per_point", "generated C"),
+                           ("generated_c_threads_ns_per_point", "generated C, threads")):
             vals = [r.get(key) for r in sel]
             if all(v is not None for v in vals):
                 ax.loglog(N, vals, style, marker="o", label=f"{what}: {label}")
     steps = results.get("implicit_step", [])
-    if steps:
-        ax.loglog([r["N"] for r in steps], [r["us_per_point"] * 1e3 for r in steps], ":", marker="s",
-                  label="implicit step + tangent")
+    for key, label in (("us_per_point", "implicit step + tangent: numpy"),
+                       ("fused_c_us_per_point", "implicit step + tangent: fused C")):
+        if steps and all(r.get(key) is not None for r in steps):
+            ax.loglog([r["N"] for r in steps], [r[key] * 1e3 for r in steps], ":", marker="s", label=label)
     ax.set(xlabel="batch size N", ylabel="ns per point", title=results["machine"][:60])
     ax.legend(fontsize=7)
     f.tight_layout()
