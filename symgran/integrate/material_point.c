@@ -49,8 +49,8 @@ static int sg_taylor_degree(double norm)
     return d;
 }
 
-/* exp(A) -> X and its Frechet derivatives along the 9 directions D[k] -> dX[k] (all 3x3). */
-static int sg_expm_frechet(const double *A, const double (*D)[9], double *X, double (*dX)[9])
+/* exp(A) -> X and its Frechet derivatives along the first nd directions D[k] -> dX[k] (all 3x3). */
+static int sg_expm_frechet(const double *A, const double (*D)[9], int nd, double *X, double (*dX)[9])
 {
     double norm = 0.0;
     for (int j = 0; j < 3; ++j) {
@@ -68,16 +68,16 @@ static int sg_expm_frechet(const double *A, const double (*D)[9], double *X, dou
     double As[9], Ds[9][9], T[9], U[9];
     for (int e = 0; e < 9; ++e)
         As[e] = A[e] * scale;
-    for (int k = 0; k < 9; ++k)
+    for (int k = 0; k < nd; ++k)
         for (int e = 0; e < 9; ++e)
             Ds[k][e] = D[k][e] * scale;
     for (int e = 0; e < 9; ++e)
         X[e] = (e % 4 == 0 ? 1.0 : 0.0) + As[e] / d;
-    for (int k = 0; k < 9; ++k)
+    for (int k = 0; k < nd; ++k)
         for (int e = 0; e < 9; ++e)
             dX[k][e] = Ds[k][e] / d;
     for (int j = d - 1; j >= 1; --j) {
-        for (int k = 0; k < 9; ++k) {
+        for (int k = 0; k < nd; ++k) {
             sg_mm3(Ds[k], X, T);
             sg_mm3(As, dX[k], U);
             for (int e = 0; e < 9; ++e)
@@ -88,7 +88,7 @@ static int sg_expm_frechet(const double *A, const double (*D)[9], double *X, dou
             X[e] = (e % 4 == 0 ? 1.0 : 0.0) + T[e] / j;
     }
     for (int q = 0; q < s; ++q) {
-        for (int k = 0; k < 9; ++k) {
+        for (int k = 0; k < nd; ++k) {
             sg_mm3(X, dX[k], T);
             sg_mm3(dX[k], X, U);
             for (int e = 0; e < 9; ++e)
@@ -207,7 +207,12 @@ void SG_STEP_NAME(long n, const double *restrict x_n, const double *restrict L_a
         double trL = L[0] + L[4] + L[8], A[9], F[9], dF[9][9], B[9], FB[9], Bp[9], BFt[9], T1[9], T2[9];
         for (int e = 0; e < 9; ++e)
             A[e] = h * (L[e] - (e % 4 == 0 ? trL / 3.0 : 0.0));
-        int ok = sg_expm_frechet(A, (const double (*)[9])D, F, dF);
+        /* the derivative only for a tangent, and along 8 directions: the deviatoric parts of
+           e1(x)e1, e2(x)e2, e3(x)e3 sum to 0, so the last is minus the sum of the other two */
+        int ok = sg_expm_frechet(A, (const double (*)[9])D, tangent ? 8 : 0, F, dF);
+        if (tangent)
+            for (int e = 0; e < 9; ++e)
+                dF[8][e] = -(dF[0][e] + dF[4][e]);
         for (int k = 0; k < 6; ++k) {
             B[3 * sg_sym_i[k] + sg_sym_j[k]] = x[1 + k];
             B[3 * sg_sym_j[k] + sg_sym_i[k]] = x[1 + k];
@@ -223,7 +228,7 @@ void SG_STEP_NAME(long n, const double *restrict x_n, const double *restrict L_a
             xp[1 + k] = Bp[3 * sg_sym_i[k] + sg_sym_j[k]];
         xp[7] = x[7];
         dxp[0] = dxp[4] = dxp[8] = xp[0] * h;
-        for (int q = 0; q < 9; ++q) {
+        for (int q = 0; q < (tangent ? 9 : 0); ++q) {
             sg_mm3(dF[q], BFt, T1);
             sg_mmt3(FB, dF[q], T2);
             for (int k = 0; k < 6; ++k) {
