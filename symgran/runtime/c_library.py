@@ -65,8 +65,9 @@ class CLibrary:
         self._model_name, self._compiler, self._source = model.name, compiler, src
         self._step = None
 
-    def __getstate__(self):
-        raise TypeError("CLibrary holds a loaded shared library; pickle the Model and build it in the worker")
+    def __reduce__(self):
+        raise TypeError("a CLibrary holds a loaded shared library and cannot be pickled; send the Model (it "
+                        "pickles by name) and call Model.c_library() in the worker")
 
     # -- the call ---------------------------------------------------------------
     def _call(self, name, *arrays, out=None):

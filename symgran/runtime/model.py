@@ -59,6 +59,11 @@ class Model:
         self.output_names = n.OUTPUT_NAMES
         self.stress_names = n.STRESS_NAMES
 
+    def __reduce__(self):
+        """Pickled by name and folder, so that a Model travels to worker processes (multiprocessing,
+        Dask); each worker loads the generated modules, and compiles or finds the C library, itself."""
+        return (Model, (self.name, self.directory, self.det_tol))
+
     # -- parameters -----------------------------------------------------------
     def parameters(self, overrides: dict | None = None, **kw) -> np.ndarray:
         """Default parameter vector (Table 4, SI) with named overrides, checked."""

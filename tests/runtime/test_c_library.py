@@ -187,3 +187,20 @@ def test_parameter_only_subexpressions_follow_per_point_parameters(model, P):
     for k in range(3):
         np.testing.assert_array_equal(f[k], lib.outputs(X[k], L[k], Ps[k]))
     assert not np.array_equal(f[1], lib.outputs(X[1], L[1], P))
+
+
+def test_models_pickle_by_name_and_libraries_say_how_to_travel(model, P):
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+    m = pickle.loads(pickle.dumps(model))
+    assert m.name == model.name and m is not model
+    X, L = _near_table5(n=4)
+    with ProcessPoolExecutor(1) as pool:       # a worker rebuilds the Model and its C library
+        f = pool.submit(_worker_rhs, model, X, L, P).result()
+    np.testing.assert_array_equal(f, model.c_library().rhs(X, L, P))
+    with pytest.raises(TypeError, match="cannot be pickled; send the Model"):
+        pickle.dumps(model.c_library())
+
+
+def _worker_rhs(model, X, L, P):
+    return model.kernels().rhs(X, L, P)
