@@ -99,15 +99,23 @@ class Trajectory:
                 "min_phi_s": float(np.min(self.x[:, 7])), "max_phi_s": float(np.max(self.x[:, 7]))}
 
     def write_csv(self, path, curve=None, curve_name="curve", mode="w", header=True):
-        """The normative columns (then any extra ones), each value as repr(float): shortest exact round trip."""
+        """The normative columns (then any extra ones), each value as repr(float): shortest exact round trip.
+
+        The values are formatted by the compiled formatter (``runtime.fast_csv``, the same bytes
+        as repr, about ten times faster), or in Python without a C compiler.
+        """
+        from ..runtime.fast_csv import csv_rows
         names = list(CSV_COLUMNS) + list(self.extra_columns)
         cols = ([curve_name] if curve is not None else []) + names
-        table = np.column_stack([np.asarray(self.columns[c], dtype=float) for c in names]).tolist()
+        table = np.column_stack([np.asarray(self.columns[c], dtype=float) for c in names])
         prefix = "" if curve is None else _csv_field(curve) + ","
-        with open(path, mode, newline="") as fh:
+        rows = csv_rows(table, prefix)
+        if rows is None:
+            rows = "".join(prefix + ",".join(map(repr, row)) + "\r\n" for row in table.tolist()).encode()
+        with open(path, mode + "b") as fh:
             if header:
-                fh.write(",".join(_csv_field(c) for c in cols) + "\r\n")
-            fh.write("".join(prefix + ",".join(map(repr, row)) + "\r\n" for row in table))
+                fh.write((",".join(_csv_field(c) for c in cols) + "\r\n").encode())
+            fh.write(rows)
 
 
 def _csv_field(value):

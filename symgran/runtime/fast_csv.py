@@ -1,0 +1,90 @@
+"""CSV rows of floats, each as repr(float), formatted in compiled C (``shortest_decimal.c``).
+
+CPython spends about 0.35 us per float on repr, which made the CSV most of a paper
+example's time.  The C formatter writes the same bytes (the shortest round-trip
+decimal, in repr's layout) about ten times faster.  Its power-of-5 tables are
+computed here, exactly, with Python integers, and put in front of the C source;
+the library is compiled once and cached like the model kernels.  Without a C
+compiler (or without ``unsigned __int128``), ``csv_rows`` returns None, with one
+warning, and the caller formats in Python.
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["csv_rows", "repr_many"]
+
+_MASK = (1 << 64) - 1
+
+
+def _split(value):
+    return f"{{{value & _MASK}u, {value >> 64}u}}"
+
+
+def _tables() -> str:
+    """Ryu's tables: 5^i scaled to 125 bits (i < 326), and 2^(len(5^i) - 1 + 125) / 5^i + 1 (i < 342)."""
+    pow5, inv = [], []
+    for i in range(326):
+        p = 5 ** i
+        shift = p.bit_length() - 125
+        pow5.append(_split(p >> shift if shift >= 0 else p << -shift))
+    for i in range(342):
+        p = 5 ** i
+        inv.append(_split((1 << (p.bit_length() - 1 + 125)) // p + 1))
+    return ("#include <stdint.h>\n"
+            f"static const uint64_t SG_POW5_SPLIT[326][2] = {{{', '.join(pow5)}}};\n"
+            f"static const uint64_t SG_POW5_INV_SPLIT[342][2] = {{{', '.join(inv)}}};\n")
+
+
+@functools.lru_cache(maxsize=None)
+def _library():
+    from ..codegen.compile import CompileError, compile_source
+    text = _tables() + (Path(__file__).with_name("shortest_decimal.c")).read_text()
+    try:
+        lib = ctypes.CDLL(str(compile_source(text, "shortest_decimal")))
+    except CompileError as exc:
+        warnings.warn(f"symgran: {exc}; CSV values are formatted in Python instead (slower)", RuntimeWarning,
+                      stacklevel=3)
+        return None
+    lib.sg_csv_rows.restype = ctypes.c_long
+    lib.sg_csv_rows.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_char_p, ctypes.c_long,
+                                ctypes.c_void_p, ctypes.c_long]
+    lib.sg_repr_many.restype = None
+    lib.sg_repr_many.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+    return lib
+
+
+def csv_rows(table, prefix: str = "") -> memoryview | None:
+    """``prefix`` + the row's values as repr, joined by ',', + CRLF, for every row, as a bytes-like
+    view (write it to a binary file); None without C."""
+    lib = _library()
+    if lib is None:
+        return None
+    a = np.ascontiguousarray(table, dtype=np.float64)
+    if a.ndim != 2:
+        raise ValueError(f"csv_rows: a table of rows is 2-D, got shape {a.shape}")
+    p = prefix.encode()
+    cap = a.shape[0] * (len(p) + 33 * a.shape[1] + 2)
+    buf = np.empty(max(cap, 1), dtype=np.uint8)
+    n = lib.sg_csv_rows(a.ctypes.data, a.shape[0], a.shape[1], p, len(p), buf.ctypes.data, cap)
+    if n < 0:
+        raise RuntimeError("csv_rows: output buffer too small (a bug)")
+    return memoryview(buf)[:n]
+
+
+def repr_many(values) -> list | None:
+    """[repr(v) for v in values] by the C formatter (for tests); None without C."""
+    lib = _library()
+    if lib is None:
+        return None
+    v = np.ascontiguousarray(values, dtype=np.float64).ravel()
+    out = ctypes.create_string_buffer(32 * max(v.size, 1))
+    lengths = np.zeros(v.size, dtype=np.intc)
+    lib.sg_repr_many(v.ctypes.data, v.size, out, lengths.ctypes.data)
+    raw = out.raw
+    return [raw[32 * i:32 * i + int(k)].decode() for i, k in enumerate(lengths)]
