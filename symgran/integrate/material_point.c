@@ -16,6 +16,8 @@
  * the whole batch.
  */
 
+#include <string.h>
+
 #define SG_MAX_HALVINGS 30
 
 static void sg_mm3(const double *a, const double *b, double *c)   /* c = a b, 3x3 row-major */
@@ -251,9 +253,17 @@ void SG_STEP_NAME(long n, const double *restrict x_n, const double *restrict L_a
         int converged = 0;
         if (max_iterations < 0)
             max_iterations = 0;
+        /* The full Newton step is tried with the Jacobian kernel itself: if it is accepted (the
+           usual case), its f, J and JL are the next iteration's, so that evaluation is not
+           repeated; only halved trials use the cheaper rate kernel. */
+        int fresh = 0;
+        double ft[8], Jt[64], JLt[72];
         for (long it = 0; it <= max_iterations; ++it) {
-            SG_INELASTIC_JAC(1, y, L, pi, 0, f, J, JL);
-            st[2] += 1;
+            if (!fresh) {
+                SG_INELASTIC_JAC(1, y, L, pi, 0, f, J, JL);
+                st[2] += 1;
+            }
+            fresh = 0;
             for (int k = 0; k < 8; ++k)
                 R[k] = y[k] - xp[k] - h * f[k];
             r = sg_scaled_norm(R, scale);
@@ -275,10 +285,23 @@ void SG_STEP_NAME(long n, const double *restrict x_n, const double *restrict L_a
             for (int q = 0; q <= SG_MAX_HALVINGS; ++q) {
                 for (int k = 0; k < 8; ++k)
                     trial[k] = y[k] + lam * dy[k];
-                sg_residual(trial, xp, L, pi, h, Rt);
-                st[3] += 1;
+                if (q == 0) {
+                    SG_INELASTIC_JAC(1, trial, L, pi, 0, ft, Jt, JLt);
+                    st[2] += 1;
+                    for (int k = 0; k < 8; ++k)
+                        Rt[k] = trial[k] - xp[k] - h * ft[k];
+                } else {
+                    sg_residual(trial, xp, L, pi, h, Rt);
+                    st[3] += 1;
+                }
                 if (sg_scaled_norm(Rt, scale) < r) {
                     accepted = 1;
+                    if (q == 0) {
+                        memcpy(f, ft, sizeof f);
+                        memcpy(J, Jt, sizeof J);
+                        memcpy(JL, JLt, sizeof JL);
+                        fresh = 1;
+                    }
                     break;
                 }
                 lam *= 0.5;
