@@ -54,7 +54,9 @@ def compile_source(c_text, stem: str, compiler: str | None = None, key: str | No
     if lib.exists():
         return lib
     folder.mkdir(parents=True, exist_ok=True)
-    src = folder / f"{stem}.c"
+    # this process's own source and library names, so that concurrent builders never read a
+    # half-written file; the finished library is renamed into place atomically
+    src = folder / f"{stem}.{os.getpid()}.c"
     src.write_text(c_text() if callable(c_text) else c_text)
     tmp_lib = folder / f"lib{stem}.so.tmp{os.getpid()}"
     cmd = [cc, *CFLAGS, str(src), "-o", str(tmp_lib), "-lm"]
@@ -65,6 +67,7 @@ def compile_source(c_text, stem: str, compiler: str | None = None, key: str | No
     if res.returncode != 0:
         raise CompileError(f"compiling {src} failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
     os.replace(tmp_lib, lib)  # atomic
+    os.replace(src, folder / f"{stem}.c")  # kept beside the library, for the curious and for debuggers
     return lib
 
 

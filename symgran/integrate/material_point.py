@@ -235,39 +235,43 @@ def _project(x):
     return y, J
 
 
-def material_point_update(numpy_module, x_n, L, h, p, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS,
+def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS,
                           tangent=True) -> StepResult:
-    """One implicit step for a batch: x_n (N, 8) or (8,), L (N, 9) or (9,), h > 0, p (n_p,)."""
+    """One implicit step for a batch: x_n (N, 8) or (8,), L (N, 9) or (9,), h > 0, p (n_p,).
+
+    ``kernels``: the generated numpy module, ``Model.casadi_backend()`` (this algorithm on
+    them), or ``Model.c_library()`` (the same algorithm fused in C, ``material_point.c``).
+    """
     x_n = np.atleast_2d(np.asarray(x_n, dtype=float))
     L = np.broadcast_to(np.atleast_2d(np.asarray(L, dtype=float)), (x_n.shape[0], 9)).copy()
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"step size h = {h!r} must be finite and > 0")
-    if hasattr(numpy_module, "material_point_step"):     # the generated C library: the fused C step
-        return _fused_update(numpy_module, x_n, L, h, p, tol, max_iterations, tangent)
+    if hasattr(kernels, "material_point_step"):     # the generated C library: the fused C step
+        return _fused_update(kernels, x_n, L, h, p, tol, max_iterations, tangent)
     xp, dxp = _predictor(x_n, L, h)
     scale = np.abs(xp) + 1e-8
     counters = {"nfev": 0}
 
     def residual_and_jacobian(y, rows):
-        f, J, _ = numpy_module.inelastic_jac(y, L[rows], p)
+        f, J, _ = kernels.inelastic_jac(y, L[rows], p)
         counters["nfev"] += 1
         R = y - xp[rows] - h * f
         return R, np.eye(8)[None] - h * J
 
     def residual(y, rows):
         counters["nfev"] += 1
-        return y - xp[rows] - h * numpy_module.rate_parts(y, L[rows], p)[1]
+        return y - xp[rows] - h * kernels.rate_parts(y, L[rows], p)[1]
 
     with np.errstate(all="ignore"):
         converged, iterations, y, res, njev = newton(residual_and_jacobian, xp, scale, tol, max_iterations,
                                                      residual=residual)
         x_new, dproj = _project(y)
-        T, dT_dx = numpy_module.stress_jac(x_new, p)
+        T, dT_dx = kernels.stress_jac(x_new, p)
     n = x_n.shape[0]
     dx_dL = np.full((n, 8, 9), np.nan)
     if tangent:
         with np.errstate(all="ignore"):
-            f, Jx, JL = numpy_module.inelastic_jac(y, L, p)
+            f, Jx, JL = kernels.inelastic_jac(y, L, p)
             A = np.eye(8)[None] - h * Jx
             rhs = dxp + h * JL
             dy = np.linalg.solve(A, rhs)
