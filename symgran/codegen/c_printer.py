@@ -68,6 +68,12 @@ class SymgranCPrinter(C99CodePrinter):
     def _print_Float(self, expr):
         return repr(float(expr))
 
+    def _print_Pi(self, expr):
+        return repr(float(sp.pi))      # not M_PI: that is POSIX, not C99
+
+    def _print_Exp1(self, expr):
+        return repr(float(sp.E))       # not M_E, for the same reason
+
     def _print_Infinity(self, expr):
         return "INFINITY"
 

@@ -176,7 +176,7 @@ static int sg_repr(double v, char *out)
     uint64_t digits;
     int32_t exponent;
     sg_shortest(mantissa, biased, &digits, &exponent);
-    char d[20];
+    char d[20] = {0};
     int n = 0;
     for (uint64_t t = digits; t; t /= 10)
         d[n++] = (char)('0' + t % 10);

@@ -204,3 +204,22 @@ def test_models_pickle_by_name_and_libraries_say_how_to_travel(model, P):
 
 def _worker_rhs(model, X, L, P):
     return model.kernels().rhs(X, L, P)
+
+
+@pytest.mark.parametrize("name", ["granular", "granular_as_printed"])
+def test_generated_c_and_the_fused_step_are_strict_c99(name, tmp_path):
+    """Self-contained C99 with math.h only: no POSIX constants (M_PI), no warnings."""
+    import subprocess
+    from pathlib import Path
+
+    from symgran.codegen.compile import find_compiler
+    src = (default_generated_dir() / f"{name}_c.c").read_text()
+    step = (Path(__file__).resolve().parents[2] / "symgran" / "integrate" / "material_point.c").read_text()
+    defines = "".join(f"#define SG_{k} {name}_{v}\n" for k, v in (("INELASTIC_JAC", "inelastic_jac"),
+                      ("RATE_PARTS", "rate_parts"), ("STRESS_JAC", "stress_jac"), ("STEP_NAME", "step")))
+    for label, text in (("kernels", src), ("kernels + fused step", src + defines + step)):
+        f = tmp_path / "strict.c"
+        f.write_text(text)
+        r = subprocess.run([find_compiler(), "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-c",
+                            str(f), "-o", str(tmp_path / "strict.o")], capture_output=True, text=True)
+        assert r.returncode == 0, f"{label}: {r.stderr[-1500:]}"
