@@ -128,10 +128,33 @@ def _run(args) -> int:
     return 0
 
 
+def _cache(args) -> int:
+    """The compiled-library cache: where it is and what it holds, or empty it."""
+    import shutil
+
+    from .codegen.compile import cache_dir
+    root = cache_dir()
+    entries = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    if args.clear:
+        for p in entries:
+            shutil.rmtree(p)
+        print(f"removed {len(entries)} compiled librar{'y' if len(entries) == 1 else 'ies'} from {root}")
+        return 0
+    total = 0
+    print(f"compiled-library cache: {root} (set SYMGRAN_CACHE to move it)")
+    for p in entries:
+        size = sum(f.stat().st_size for f in p.iterdir() if f.is_file())
+        total += size
+        print(f"  {p.name:48s} {size / 1e6:8.2f} MB")
+    print(f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'}, {total / 1e6:.2f} MB; every entry is rebuilt "
+          f"on demand, so `symgran cache --clear` is always safe")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="symgran", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    g = sub.add_parser("generate", help="emit numpy and CasADi code from derivations/")
+    g = sub.add_parser("generate", help="emit numpy, CasADi and C code from derivations/")
     g.add_argument("models", nargs="*", help="models to generate (default: every derivation file)")
     g.add_argument("--check", action="store_true", help="exit 1 and name stale files instead of writing")
     g.add_argument("--derivations", help="folder of derivation files (default: the project's derivations/)")
@@ -162,5 +185,8 @@ def main(argv=None) -> int:
     r.add_argument("--out", default="out", help="output folder (default: out)")
     r.add_argument("--no-plots", action="store_true")
     r.set_defaults(func=_run)
+    k = sub.add_parser("cache", help="list (or --clear) the compiled C libraries cached by source hash")
+    k.add_argument("--clear", action="store_true", help="remove every cached library (rebuilt on demand)")
+    k.set_defaults(func=_cache)
     args = parser.parse_args(argv)
     return args.func(args)

@@ -223,3 +223,19 @@ def test_generated_c_and_the_fused_step_are_strict_c99(name, tmp_path):
         r = subprocess.run([find_compiler(), "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-c",
                             str(f), "-o", str(tmp_path / "strict.o")], capture_output=True, text=True)
         assert r.returncode == 0, f"{label}: {r.stderr[-1500:]}"
+
+
+def test_the_cache_command_lists_and_clears_and_libraries_come_back(tmp_path, monkeypatch, capsys):
+    from symgran.cli import main
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
+    Model("granular").c_library()
+    assert main(["cache"]) == 0
+    out = capsys.readouterr().out
+    assert str(tmp_path) in out and "granular_c_" in out and "1 entry" in out
+    assert main(["cache", "--clear"]) == 0
+    assert "removed 1 compiled library" in capsys.readouterr().out
+    assert not any(tmp_path.iterdir())
+    X, L = _near_table5(n=2)
+    m = Model("granular")
+    np.testing.assert_allclose(m.c_library().rhs(X, L, m.parameters()), m.numpy.rhs(X, L, m.parameters()),
+                               rtol=1e-12)
