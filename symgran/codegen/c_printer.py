@@ -17,9 +17,18 @@ __all__ = ["SymgranCPrinter"]
 _MAX_PRODUCT = 8  # u**n as a product up to this |n|; pow() beyond (gcc keeps pow(u, 6.0) without fast-math)
 
 
+#: math.h names a model's symbol must not shadow (a local ``exp`` would hide exp()), and the
+#: emitter's own ``sg_`` names are prefixed so that no model name can meet them.
+_MATH_NAMES = {"exp", "log", "pow", "sqrt", "cbrt", "sin", "cos", "tan", "atan", "atan2", "tanh", "fabs", "floor",
+               "ceil", "fmax", "fmin", "log2", "ldexp", "isfinite", "isnan", "INFINITY", "NAN", "HUGE_VAL",
+               "tgamma", "lgamma", "erf", "erfc", "hypot", "j0", "j1", "jn", "y0", "y1", "yn", "expm1", "log1p",
+               "asin", "acos", "sinh", "cosh", "asinh", "acosh", "atanh", "round", "trunc", "fmod", "math_errhandling"}
+
+
 class SymgranCPrinter(C99CodePrinter):
     def __init__(self):
         super().__init__({"allow_unknown_functions": False, "strict": True})
+        self.reserved_words = set(self.reserved_words) | _MATH_NAMES
 
     def _power(self, base: str, k) -> str:
         """base**k for a numeric k, as a product or sqrt where that is exact, else pow()."""

@@ -379,3 +379,7 @@ def test_c_printer_rules():
         c.doprint(sp.Piecewise((x, x > 0)))
     with pytest.raises(Exception):        # strict: an unknown function is refused, not printed
         c.doprint(sp.besselj(0, x))
+    # a model symbol named like a C keyword or a math.h function is renamed, never shadowing it
+    assert c.doprint(sp.Symbol("exp") * 2) == "2.0*exp_"
+    assert c.doprint(sp.exp(sp.Symbol("y0"))) == "exp(y0_)"
+    assert c.doprint(sp.Symbol("double")) == "double_"
