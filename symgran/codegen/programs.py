@@ -7,6 +7,7 @@ argument may also be unbatched):
     rate_parts(x, L, p)   -> elastic rate (..., 8), inelastic rate (..., 8); f is their sum
     inelastic_jac(x, L, p)-> inelastic rate, its d/dx (..., 8, 8) and d/dL (..., 8, 9)
     rhs_jac(x, L, p)      -> f (..., 8), df/dx (..., 8, 8), df/dL (..., 8, 9)
+    rhs_jac_p(x, L, p)    -> f (..., 8), df/dp (..., 8, n_p): parameter sensitivities (calibration)
     stress(x, p)          -> T (..., 6)  [T11 T22 T33 T12 T13 T23]
     stress_jac(x, p)      -> T (..., 6), dT/dx (..., 6, 8)
     energetics(x, L, p)   -> stress power T·D, energy rate ρΣ̇, dissipation D (..., 3)
@@ -30,6 +31,7 @@ class ProgramSet:
     rate_parts: Program
     inelastic_jac: Program
     rhs_jac: Program
+    rhs_jac_p: Program
     stress: Program
     stress_jac: Program
     energetics: Program
@@ -47,10 +49,12 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     inelastic = program_from({"inelastic": ((8,), [E(e) for e in d.spec.inelastic_rate])})
     inelastic_jac = with_jacobians(inelastic, [("inelastic", x, "jac_x"), ("inelastic", L, "jac_L")])
     rhs_jac = with_jacobians(rhs, [("f", x, "jac_x"), ("f", L, "jac_L")])
+    rhs_jac_p = with_jacobians(rhs, [("f", [q.symbol for q in d.spec.parameters], "jac_p")])
     stress = program_from({"T": ((6,), list(d.stress))})
     stress_jac = with_jacobians(stress, [("T", x, "jac_T_x")])
     energetics = program_from({"energetics": ((3,), [d.stress_power, d.energy_rate, d.dissipation])})
     energy = program_from({"energy": ((), [d.energy])})
     outputs = program_from({"outputs": ((len(d.spec.outputs),), [E(e) for _, e in d.spec.outputs])})
     laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
-    return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, stress, stress_jac, energetics, energy, outputs, laws)
+    return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, rhs_jac_p, stress, stress_jac, energetics, energy,
+                      outputs, laws)

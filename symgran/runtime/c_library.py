@@ -5,7 +5,7 @@ the numpy module (cached by source text, ``codegen.compile``), checks that
 the library's source hash is the numpy module's (a stale C file is refused),
 and offers the numpy module's functions with the same batch-first
 signatures: ``rhs``, ``rate_parts``, ``inelastic_jac``, ``rhs_jac``,
-``stress``, ``stress_jac``, ``energetics``, ``energy``, ``outputs``, each
+``rhs_jac_p``, ``stress``, ``stress_jac``, ``energetics``, ``energy``, ``outputs``, each
 with an optional ``out=`` (the caller's output arrays, reused).  The
 loop over points runs in C; with ``threads > 1`` a large batch is split into
 chunks that run concurrently (ctypes releases the GIL).  Parameters may be
@@ -216,6 +216,9 @@ class CLibrary:
 
     def rhs_jac(self, x, L, p, out=None):
         return self._call("rhs_jac", x, L, p, out=out)
+
+    def rhs_jac_p(self, x, L, p, out=None):
+        return self._call("rhs_jac_p", x, L, p, out=out)
 
     def stress(self, x, p, out=None):
         return self._call("stress", x, p, out=out)

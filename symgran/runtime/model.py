@@ -111,6 +111,14 @@ class Model:
             check_finite(name, v, x)
         return out
 
+    def rhs_jac_p(self, x, L, p=None):
+        """f and df/dp (..., 8, n_p), the sensitivities to the parameters in ``parameter_names`` order."""
+        x, L, p = self._xLp(x, L, p)
+        out = self.numpy.rhs_jac_p(x, L, p)
+        for name, v in zip(("rhs", "df/dp"), out):
+            check_finite(name, v, x)
+        return out
+
     def stress(self, x, p=None):
         p = self._p(p)
         x = self.check_state(x, p)
