@@ -292,9 +292,13 @@ def _message(converged, res, x_n, max_iterations):
 
 
 def _fused_update(lib, x_n, L, h, p, tol, max_iterations, tangent):
-    """The same algorithm in C, one pass per point (``material_point.c``); njev, nfev: the most at one point."""
+    """The same algorithm in C, one pass per point (``material_point.c``).
+
+    njev and nfev are per-point counts here (the numpy step counts batched calls): the most
+    Jacobian evaluations at any point, and the most evaluations of either kernel at any point.
+    """
     x_new, T, dx_dL, dT_dL, res, status = lib.material_point_step(x_n, L, h, p, tol, max_iterations, tangent)
     converged = status[:, 0].astype(bool)
     message = _message(converged, res, x_n, max_iterations)
     return StepResult(x_new, T, dx_dL, dT_dL, converged, status[:, 1].astype(int), res, message,
-                      int(status[:, 2].max(initial=0)), int(status[:, 2].max(initial=0) + status[:, 3].max(initial=0)))
+                      int(status[:, 2].max(initial=0)), int((status[:, 2] + status[:, 3]).max(initial=0)))

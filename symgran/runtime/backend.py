@@ -9,8 +9,9 @@ about 15 us instead of the numpy module's 200-500 us (the SX VM is as fast
 as compiled C for one point, so ``Model.casadi_backend()`` uses SX and needs no
 compiler).  With ``compiled=True`` the library is built and cached by source
 hash (``codegen.compile``); without a C compiler the SX functions are used,
-and a warning says so once per backend.  In batches the generated numpy is
-faster than this backend today (README: Benchmarks).
+and a warning says so once per backend.  For batches use the generated C
+(``Model.c_library()``, ``runtime.c_library``): CasADi's C through
+``Function.map`` is 3-4x slower than it (README: Benchmarks).
 """
 from __future__ import annotations
 

@@ -97,27 +97,23 @@ class Model:
         x, L, p = self._xLp(x, L, p)
         return check_finite("rhs", self.numpy.rhs(x, L, p), x)
 
-    def rate_parts(self, x, L, p=None):
+    def _checked_blocks(self, fn, labels, x, L, p):
+        """Call a multi-output generated function on checked inputs; every output checked finite."""
         x, L, p = self._xLp(x, L, p)
-        out = self.numpy.rate_parts(x, L, p)
-        for name, v in zip(("elastic rate", "inelastic rate"), out):
-            check_finite(name, v, x)
+        out = getattr(self.numpy, fn)(x, L, p)
+        for label, v in zip(labels, out):
+            check_finite(label, v, x)
         return out
 
+    def rate_parts(self, x, L, p=None):
+        return self._checked_blocks("rate_parts", ("elastic rate", "inelastic rate"), x, L, p)
+
     def rhs_jac(self, x, L, p=None):
-        x, L, p = self._xLp(x, L, p)
-        out = self.numpy.rhs_jac(x, L, p)
-        for name, v in zip(("rhs", "df/dx", "df/dL"), out):
-            check_finite(name, v, x)
-        return out
+        return self._checked_blocks("rhs_jac", ("rhs", "df/dx", "df/dL"), x, L, p)
 
     def rhs_jac_p(self, x, L, p=None):
         """f and df/dp (..., 8, n_p), the sensitivities to the parameters in ``parameter_names`` order."""
-        x, L, p = self._xLp(x, L, p)
-        out = self.numpy.rhs_jac_p(x, L, p)
-        for name, v in zip(("rhs", "df/dp"), out):
-            check_finite(name, v, x)
-        return out
+        return self._checked_blocks("rhs_jac_p", ("rhs", "df/dp"), x, L, p)
 
     def stress(self, x, p=None):
         p = self._p(p)

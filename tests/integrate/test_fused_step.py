@@ -44,6 +44,8 @@ def test_fused_step_is_the_numpy_step(model, P, h):
     assert _rel(a.dx_dL[ok], b.dx_dL[ok], (0, 2)) < 1e-9        # per state row, over all points and L_ij
     assert _rel(a.dT_dL[ok], b.dT_dL[ok], (0, 2)) < 1e-9
     assert np.mean(a.iterations == b.iterations) > 0.95
+    # work counts, per point: one Jacobian at the start and one per Newton step at least
+    assert b.njev >= b.iterations.max() + 1 and b.nfev >= b.njev
 
 
 def test_a_broken_kernel_makes_the_fused_step_differ(model, P, tmp_path):

@@ -105,8 +105,9 @@ def test_missing_c_module_is_named(tmp_path):
 def test_broadcasting_per_point_parameters_and_threads(model, P):
     lib = model.c_library()
     X, L = _inputs(n=5)
-    # one L for all points, one state for all L's
-    np.testing.assert_array_equal(lib.rhs(X, L[0], P), model.numpy.rhs(X, L[0], P))
+    # one L for all points, one state for all L's: exactly the explicitly repeated inputs
+    np.testing.assert_array_equal(lib.rhs(X, L[0], P), lib.rhs(X, np.tile(L[0], (5, 1)), P))
+    np.testing.assert_allclose(lib.rhs(X, L[0], P), model.numpy.rhs(X, L[0], P), rtol=1e-12)
     np.testing.assert_array_equal(lib.rhs(X[0], L, P), np.stack([lib.rhs(X[0], l, P) for l in L]))
     # a parameter vector per point is the same as separate calls
     Ps = np.tile(P, (5, 1))
