@@ -90,8 +90,11 @@ def with_jacobians(prog: Program, requests, prefix="d") -> Program:
 
     def gradient(expr):
         grad: dict[int, sp.Expr] = {}
-        if isinstance(expr, (sp.logic.boolalg.Boolean, sp.core.relational.Relational)):
-            return grad  # branch conditions: piecewise constant, derivative 0
+        # branch conditions: piecewise constant, derivative 0.  (Not every Boolean: a SymPy Symbol is
+        # one, and a bare intermediate symbol as a block output carries its derivative.)
+        if isinstance(expr, (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction,
+                             sp.logic.boolalg.BooleanAtom)):
+            return grad
         for a in sorted(expr.free_symbols, key=sp.default_sort_key):
             if a in index:
                 terms = [(index[a], sp.diff(expr, a))]

@@ -10,7 +10,9 @@ argument may also be unbatched):
     rhs_jac_p(x, L, p)    -> f (..., 8), df/dp (..., 8, n_p): parameter sensitivities (calibration)
     stress(x, p)          -> T (..., 6)  [T11 T22 T33 T12 T13 T23]
     stress_jac(x, p)      -> T (..., 6), dT/dx (..., 6, 8)
+    stress_jac_p(x, p)    -> T (..., 6), dT/dp (..., 6, n_p)
     energetics(x, L, p)   -> stress power T·D, energy rate ρΣ̇, dissipation D (..., 3)
+    energetics_jac(x, L, p) -> energetics, d/dx (..., 3, 8), d/dL (..., 3, 9), d/dp (..., 3, n_p)
     energy(x, p)          -> ρΣ (...,)
     outputs(x, L, p)      -> diagnostics (..., n_outputs)
     law_<name>(args..., p)-> one constitutive law alone
@@ -34,7 +36,9 @@ class ProgramSet:
     rhs_jac_p: Program
     stress: Program
     stress_jac: Program
+    stress_jac_p: Program
     energetics: Program
+    energetics_jac: Program
     energy: Program
     outputs: Program
     laws: dict
@@ -49,12 +53,16 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     inelastic = program_from({"inelastic": ((8,), [E(e) for e in d.spec.inelastic_rate])})
     inelastic_jac = with_jacobians(inelastic, [("inelastic", x, "jac_x"), ("inelastic", L, "jac_L")])
     rhs_jac = with_jacobians(rhs, [("f", x, "jac_x"), ("f", L, "jac_L")])
-    rhs_jac_p = with_jacobians(rhs, [("f", [q.symbol for q in d.spec.parameters], "jac_p")])
+    params = [q.symbol for q in d.spec.parameters]
+    rhs_jac_p = with_jacobians(rhs, [("f", params, "jac_p")])
     stress = program_from({"T": ((6,), list(d.stress))})
     stress_jac = with_jacobians(stress, [("T", x, "jac_T_x")])
+    stress_jac_p = with_jacobians(stress, [("T", params, "jac_T_p")])
     energetics = program_from({"energetics": ((3,), [d.stress_power, d.energy_rate, d.dissipation])})
+    energetics_jac = with_jacobians(energetics, [("energetics", x, "jac_x"), ("energetics", L, "jac_L"),
+                                                 ("energetics", params, "jac_p")])
     energy = program_from({"energy": ((), [d.energy])})
     outputs = program_from({"outputs": ((len(d.spec.outputs),), [E(e) for _, e in d.spec.outputs])})
     laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
-    return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, rhs_jac_p, stress, stress_jac, energetics, energy,
-                      outputs, laws)
+    return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, rhs_jac_p, stress, stress_jac, stress_jac_p,
+                      energetics, energetics_jac, energy, outputs, laws)

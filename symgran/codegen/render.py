@@ -137,8 +137,11 @@ def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str
         ("stress", "Cauchy stress [T11 T22 T33 T12 T13 T23] (13), derived from the energy: (..., 6).",
          ("x", "p"), progs.stress),
         ("stress_jac", "Stress and dT/dx (..., 6, 8).", ("x", "p"), progs.stress_jac),
+        ("stress_jac_p", "Stress and dT/dp (..., 6, n_p), in PARAMETER_NAMES order.", ("x", "p"), progs.stress_jac_p),
         ("energetics", "[T.D, rho dSigma/dt, D = T.D - rho dSigma/dt (11)]: (..., 3).", ("x", "L", "p"),
          progs.energetics),
+        ("energetics_jac", "Energetics and its d/dx (..., 3, 8), d/dL (..., 3, 9), d/dp (..., 3, n_p).",
+         ("x", "L", "p"), progs.energetics_jac),
         ("energy", "Strain energy per unit current volume rho*Sigma (18): (...).", ("x", "p"), progs.energy),
         ("outputs", "Diagnostics in OUTPUT_NAMES order: (..., n_outputs).", ("x", "L", "p"), progs.outputs),
     ]
@@ -259,7 +262,9 @@ C_FUNCTIONS = (
     ("rhs_jac_p", ("x", "L", "p"), "f (8), df/dp (8 x n_p)"),
     ("stress", ("x", "p"), "T (6) [T11 T22 T33 T12 T13 T23] (13)"),
     ("stress_jac", ("x", "p"), "T (6), dT/dx (6x8)"),
+    ("stress_jac_p", ("x", "p"), "T (6), dT/dp (6 x n_p)"),
     ("energetics", ("x", "L", "p"), "[T.D, rho dSigma/dt, D (11)] (3)"),
+    ("energetics_jac", ("x", "L", "p"), "energetics (3), d/dx (3x8), d/dL (3x9), d/dp (3 x n_p)"),
     ("energy", ("x", "p"), "rho*Sigma (18) (1)"),
     ("outputs", ("x", "L", "p"), "diagnostics in OUTPUT_NAMES order"),
 )

@@ -5,7 +5,8 @@ the numpy module (cached by source text, ``codegen.compile``), checks that
 the library's source hash is the numpy module's (a stale C file is refused),
 and offers the numpy module's functions with the same batch-first
 signatures: ``rhs``, ``rate_parts``, ``inelastic_jac``, ``rhs_jac``,
-``rhs_jac_p``, ``stress``, ``stress_jac``, ``energetics``, ``energy``, ``outputs``, each
+``rhs_jac_p``, ``stress``, ``stress_jac``, ``stress_jac_p``, ``energetics``, ``energetics_jac``,
+``energy``, ``outputs``, each
 with an optional ``out=`` (the caller's output arrays, reused).  The
 loop over points runs in C; with ``threads > 1`` a large batch is split into
 chunks that run concurrently (ctypes releases the GIL).  Parameters may be
@@ -64,6 +65,7 @@ class CLibrary:
         self._pool = None
         self._model_name, self._compiler, self._source = model.name, compiler, src
         self._step = None
+        self._extras_lib = None
 
     def __reduce__(self):
         raise TypeError("a CLibrary holds a loaded shared library and cannot be pickled; send the Model (it "
@@ -135,23 +137,42 @@ class CLibrary:
             self._pool = ThreadPoolExecutor(self.threads)
         return self._pool
 
-    # -- the fused implicit step -------------------------------------------------
-    def _step_function(self):
-        """The generated kernels and ``integrate/material_point.c`` in one library (built once)."""
-        if self._step is None:
+    # -- the fused implicit step and the CasADi externals --------------------------
+    def _extras(self):
+        """The generated kernels, ``integrate/material_point.c`` and ``runtime/casadi_external.c`` in
+        one library (built once): its path and handle."""
+        if self._extras_lib is None:
             from ..codegen.compile import compile_source
-            step_c = Path(__file__).resolve().parents[1] / "integrate" / "material_point.c"
+            here = Path(__file__).resolve()
+            step_c = here.parents[1] / "integrate" / "material_point.c"
+            external_c = here.with_name("casadi_external.c")
             m = self._model_name
-            text = (self._source.read_text() + f"\n#define SG_INELASTIC_JAC {m}_inelastic_jac\n"
-                    f"#define SG_RATE_PARTS {m}_rate_parts\n#define SG_STRESS_JAC {m}_stress_jac\n"
-                    f"#define SG_STEP_NAME {m}_material_point_step\n" + step_c.read_text())
-            lib = ctypes.CDLL(str(compile_source(text, f"{m}_step", self._compiler)))
-            fn = getattr(lib, f"{m}_material_point_step")
+            text = (self._source.read_text()
+                    + f"\n#define SG_INELASTIC_JAC {m}_inelastic_jac\n#define SG_RATE_PARTS {m}_rate_parts\n"
+                      f"#define SG_STRESS_JAC {m}_stress_jac\n#define SG_STEP_NAME {m}_material_point_step\n"
+                    + step_c.read_text()
+                    + f"\n#define SG_NP {self.n_p}\n#define SG_EXT(name) {m}_##name\n#define SG_RHS {m}_rhs\n"
+                      f"#define SG_RHS_JAC {m}_rhs_jac\n#define SG_RHS_JAC_P {m}_rhs_jac_p\n"
+                      f"#define SG_STRESS {m}_stress\n#define SG_STRESS_JAC_P {m}_stress_jac_p\n"
+                      f"#define SG_ENERGETICS {m}_energetics\n#define SG_ENERGETICS_JAC {m}_energetics_jac\n"
+                    + external_c.read_text())
+            path = compile_source(text, f"{m}_extras", self._compiler)
+            self._extras_lib = (path, ctypes.CDLL(str(path)))
+        return self._extras_lib
+
+    def external_path(self) -> Path:
+        """The library holding the CasADi externals ``<model>_ext_*`` (``runtime/casadi_external.c``)."""
+        return self._extras()[0]
+
+    def _step_function(self):
+        """The fused step ``<model>_material_point_step`` (``integrate/material_point.c``), loaded once."""
+        if self._step is None:
+            fn = getattr(self._extras()[1], f"{self._model_name}_material_point_step")
             fn.restype = None
             fn.argtypes = ([ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p,
                             ctypes.c_long, ctypes.c_double, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 6)
-            self._step = (lib, fn)
-        return self._step[1]
+            self._step = fn
+        return self._step
 
     def material_point_step(self, x_n, L, h, p, tol, max_iterations, tangent):
         """The fused C step for x_n (n, 8), L (n, 9): x, T, dx/dL, dT/dL, residual, status (n, 4).
@@ -226,8 +247,14 @@ class CLibrary:
     def stress_jac(self, x, p, out=None):
         return self._call("stress_jac", x, p, out=out)
 
+    def stress_jac_p(self, x, p, out=None):
+        return self._call("stress_jac_p", x, p, out=out)
+
     def energetics(self, x, L, p, out=None):
         return self._call("energetics", x, L, p, out=out)
+
+    def energetics_jac(self, x, L, p, out=None):
+        return self._call("energetics_jac", x, L, p, out=out)
 
     def energy(self, x, p, out=None):
         return self._call("energy", x, p, out=out)

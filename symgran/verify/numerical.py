@@ -211,13 +211,30 @@ def check_backends(numpy_module, casadi_functions, P, n=200, seed=3) -> CheckRes
                        f"{n} samples; normwise mixed tolerance 1e-6 (see docstring)", time.perf_counter() - t0)
 
 
+
+def entry_scale(block, value, P, shape):
+    """Each entry's scale over the samples (n, entries): its largest finite magnitude.
+
+    A parameter-derivative block (per point (rows, n_p)) is floored column by column at
+    max|value| / |p_j|, the natural size of d value / d p_j (the change for a relative change of
+    p_j): a derivative that is zero but for round-off (T does not depend on rho_sz, yet its
+    printed derivative is a difference of equal terms) is measured on that size, not on its
+    own round-off.
+    """
+    scale = np.max(np.abs(np.where(np.isfinite(block), block, 0.0)), axis=0)
+    if len(shape) == 2 and shape[-1] == len(P):
+        size = np.max(np.abs(np.where(np.isfinite(value), value, 0.0)))
+        natural = size / np.where(P != 0, np.abs(P), 1.0)
+        scale = np.maximum(scale, np.tile(natural, shape[0]))
+    return np.maximum(scale, 1e-300)
+
 def check_c_library(numpy_module, c_library, P, n=2000, seed=4) -> CheckResult:
     """The generated C against the generated numpy: every exported function, on the sampled domain.
 
     Both print the same SymPy program, so they differ only by the order of
     floating-point operations (products for small powers, loop-invariant
-    parameter terms): entry by entry, within 1e-9 of that entry's largest
-    magnitude over the samples, and non-finite in exactly the same places.
+    parameter terms): entry by entry, within 1e-9 of that entry's scale
+    (``entry_scale``), and non-finite in exactly the same places.
     ``c_library`` is a ``CLibrary``, or the exception that building it raised
     (then the check is not run: the C library is optional).
     """
@@ -242,7 +259,8 @@ def check_c_library(numpy_module, c_library, P, n=2000, seed=4) -> CheckResult:
                     return CheckResult(name, "numerical", FAIL, np.inf, f"{fn} output {k}: non-finite pattern differs "
                                        f"at x={X[i].tolist()}", seconds=time.perf_counter() - t0)
                 u, v = np.where(fin, u, 0.0), np.where(fin, v, 0.0)
-                err = np.abs(u - v) / np.maximum(np.max(np.abs(u), axis=0), 1e-300)
+                value = (a[0] if isinstance(a, tuple) else a).reshape(n, -1)
+                err = np.abs(u - v) / entry_scale(u, value, P, numpy_module.C_SIGNATURES[fn][1][k])
                 if err.size and err.max() > worst:
                     i, j = np.unravel_index(np.argmax(err), err.shape)
                     worst, where = float(err[i, j]), f"{fn} output {k}, entry {j}, at x={X[i].tolist()}"

@@ -8,6 +8,7 @@ from symgran.codegen.compile import CompileError
 from symgran.codegen.generate import default_generated_dir
 from symgran.runtime import Model
 from symgran.runtime.c_library import CLibrary
+from symgran.verify.numerical import entry_scale
 from tests.conftest import random_states, table5_state
 
 
@@ -29,19 +30,21 @@ def _inputs(seed=3, n=400):
 
 
 def max_deviation(lib, numpy_module, P, X, L):
-    """Largest |C - numpy| / max over points of |numpy|, entry by entry, over every exported function and
-    block; inf where C and numpy disagree on which entries are non-finite."""
+    """Largest |C - numpy| / the entry's scale (``verify.numerical.entry_scale``: its largest |numpy| over
+    the points), entry by entry, over every exported function and block; inf where C and numpy disagree on
+    which entries are non-finite."""
     worst = 0.0
-    for name, (args, _) in numpy_module.C_SIGNATURES.items():
+    for name, (args, shapes) in numpy_module.C_SIGNATURES.items():
         call = (X, L, P) if "L" in args else (X, P)
         a, b = getattr(numpy_module, name)(*call), getattr(lib, name)(*call)
-        for u, v in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,)):
+        for k, (u, v) in enumerate(zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,))):
             assert u.shape == v.shape, name
             fin = np.isfinite(u)
             if not np.array_equal(fin, np.isfinite(v)) or not np.array_equal(u[~fin], v[~fin]):
                 return np.inf
             u2, v2 = np.where(fin, u, 0.0).reshape(len(u), -1), np.where(fin, v, 0.0).reshape(len(v), -1)
-            scale = np.maximum(np.max(np.abs(u2), axis=0), 1e-300)
+            value = (a[0] if isinstance(a, tuple) else a).reshape(len(u), -1)
+            scale = entry_scale(u2, value, P, shapes[k])
             worst = max(worst, float(np.max(np.abs(u2 - v2) / scale)))
     return worst
 
