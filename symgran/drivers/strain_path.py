@@ -15,11 +15,14 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..runtime.c_library import CLibrary
+from ..runtime.casadi_calls import call_into
 from ..runtime.model import Model
 from ..runtime.tensors import sym_matrix
+from .compiled_ode import Recorder, oracle
 from .coupling import L_INDEX, Coupling
 
-__all__ = ["StrainStep", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "CSV_COLUMNS"]
+__all__ = ["StrainStep", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "step_dae", "CSV_COLUMNS"]
 
 CSV_COLUMNS = (["t"] + [f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
                + ["T11", "T22", "T33", "T12", "T13", "T23", "p", "J", "gamma",
@@ -137,7 +140,7 @@ class PathError(RuntimeError):
 
 
 def _post(model: Model, P, t, X, L, J, gamma, steps, extra=None):
-    n = model.numpy
+    n = model.kernels()          # the generated C library, or numpy without a compiler
     T = n.stress(X, P)
     out = n.outputs(X, L, P)
     en = n.energetics(X, L, P)
@@ -196,9 +199,32 @@ def _coupled_L(cas, step, ts, xs, ps, coupling, stress_names):
     return Lv, [ca.vertcat(*dy), dissipation]
 
 
+def _externals(model, graph):
+    """The compiled externals for ``graph``, or None for the SX graph."""
+    if graph not in ("auto", "compiled", "sx"):
+        raise ValueError(f"graph = {graph!r}: must be 'auto', 'compiled' or 'sx'")
+    if graph == "sx":
+        return None
+    if graph == "auto" and not isinstance(model.kernels(), CLibrary):   # no compiler: said once by kernels()
+        return None
+    return model.casadi_externals()
+
+
+def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
+    """One step's ODE for CVODES, and its L(t, x): on the SX graph (externals None, a dae dict) or
+    on the compiled externals (a Function with the chain-rule Jacobian, ``drivers.compiled_ode``)."""
+    cas = model.casadi_graphs() if externals is None else Recorder(externals)
+    Lexpr, extra_rates = _coupled_L(cas, step, ts, xs, ps, coupling, model.stress_names)
+    f = cas.rhs_expr(xs[:8], Lexpr, ps)
+    ode = ca.vertcat(f, xs[8] * (Lexpr[0] + Lexpr[4] + Lexpr[8]), Lexpr[1], *extra_rates)
+    if externals is None:
+        return {"x": xs, "p": ps, "t": ts, "ode": ode}, Lexpr
+    return oracle(name, cas, ts, xs, ps, ode), Lexpr
+
+
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
                     max_num_steps=200_000, coupling: Coupling | None = None, J0=1.0, gamma0=0.0,
-                    dissipated0=0.0) -> Trajectory:
+                    dissipated0=0.0, graph="auto") -> Trajectory:
     """Integrate the steps in turn; ``samples`` output points spread over the whole path.
 
     With a :class:`Coupling`, its states are integrated alongside and set the
@@ -208,10 +234,16 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     trajectory computed so far in ``.partial``.  ``t0``, ``J0``, ``gamma0`` and
     ``dissipated0`` continue a path: its start time, total dilatation det F,
     shear ∫L12 dt and (with a coupling) dissipated energy.
+
+    ``graph`` chooses what CVODES evaluates: "compiled" (the generated C as
+    CasADi externals, with the Jacobian assembled from its compiled blocks;
+    ``drivers.compiled_ode``), "sx" (the generated CasADi SX graph, which also
+    gives integrator sensitivities), or "auto" (compiled, or SX without a C
+    compiler, said once per Model).
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
-    cas = model.casadi_graphs()
+    externals = _externals(model, graph)
     total = sum(s.duration for s in steps)
     n_extra = 0 if coupling is None else len(coupling.names) + 1
     extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
@@ -222,23 +254,21 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
     t_start = t0
     for k, step in enumerate(steps):
-        Lexpr, extra_rates = _coupled_L(cas, step, ts, xs, ps, coupling, model.stress_names)
-        f = cas.rhs_expr(xs[:8], Lexpr, ps)
-        ode = ca.vertcat(f, xs[8] * (Lexpr[0] + Lexpr[4] + Lexpr[8]), Lexpr[1], *extra_rates)
+        dae, Lexpr = step_dae(model, externals, step, coupling, ts, xs, ps, f"ode{k}")
         grid = _step_grid(step, total, samples, t_start)
-        integ = ca.integrator(f"step{k}", "cvodes", {"x": xs, "p": ps, "t": ts, "ode": ode}, t_start, grid,
+        integ = ca.integrator(f"step{k}", "cvodes", dae, t_start, grid,
                               {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)})
-        Lfun = ca.Function("Lt", [ts, xs], [Lexpr])
+        Lfun = ca.Function("Lt", [ts, xs], [Lexpr], ["t", "x"], ["L"])
         if k == 0:
-            L_out.append(np.array(Lfun(t_start, state)).reshape(1, 9))
+            L_out.append(call_into(Lfun, {"t": t_start, "x": state}, ["L"])["L"])
         try:
-            sol = np.array(integ(x0=state, p=P)["xf"]).T
+            sol = call_into(integ, {"x0": state, "p": P}, ["xf"])["xf"]
         except RuntimeError as exc:
             raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
                            extra_names) from exc
         T_out.append(grid)
         X_out.append(sol)
-        L_out.append(np.array(Lfun(grid.reshape(1, -1), sol.T)).T.reshape(-1, 9))
+        L_out.append(call_into(Lfun.map(len(grid)), {"t": grid, "x": sol}, ["L"])["L"])
         S_out.append(np.full(len(grid), k))
         state = sol[-1]
         t_start = grid[-1]

@@ -49,6 +49,7 @@ class Model:
         self._casadi_functions = None
         self._casadi_graphs = None
         self._casadi_backend = None
+        self._casadi_externals = None
         self._c_libraries = {}
         n = self.numpy
         self.state_names = n.STATE_NAMES
@@ -191,6 +192,16 @@ class Model:
         if lib is not None:
             return lib
         return self.numpy if fallback == "numpy" else self.casadi_backend()
+
+    def casadi_externals(self):
+        """The generated C kernels and their Jacobian blocks as CasADi external calls (built once).
+
+        Raises ``CompileError`` without a C compiler.
+        """
+        if self._casadi_externals is None:
+            from .casadi_externals import CasadiExternals
+            self._casadi_externals = CasadiExternals(self)
+        return self._casadi_externals
 
     def casadi_functions(self) -> dict:
         """Named casadi.Functions (built once per Model instance)."""

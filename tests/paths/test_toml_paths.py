@@ -281,4 +281,7 @@ duration = 0.05
     E = 0.5 * 0.8 * tr.columns["udot"] ** 2 + 0.05 * model.numpy.energy(tr.x, P) + 0.05 * tr.columns["dissipated"]
     assert np.max(np.abs(E / E[0] - 1)) < 1e-6
     d = tr.columns["dissipated"]
-    assert np.min(np.diff(d)) > -1e-9 * d[-1] and d[-1] > 0.1     # no reset to 0 at the step boundary
+    # no reset to 0 at the step boundary (a drop of about d).  In the elastic phases D is 0 to
+    # round-off, and CVODES's error on the integral lets it wobble by about 1e-9 of its value
+    # (2e-10 on the SX graph, 3.5e-10 on the compiled one, at rtol 1e-10)
+    assert np.min(np.diff(d)) > -1e-8 * d[-1] and d[-1] > 0.1

@@ -1,0 +1,128 @@
+"""A step's ODE for CVODES on the generated C, with its Jacobian assembled by the chain rule.
+
+A driver writes the ODE of a step in SX as before, but through a
+:class:`Recorder`: each ``rhs_expr``, ``stress_expr`` or ``energetics_expr``
+returns a fresh placeholder y_c and records the call g_c(args).  ``oracle``
+then makes the Function that ``casadi.integrator`` takes:
+
+* values: each y_c is one call of the compiled g_c (``runtime.casadi_externals``),
+  so CVODES's right-hand side no longer runs the model's 1,500 operations on
+  CasADi's SX virtual machine;
+* Jacobian, for v in (t, x, p):
+
+      d ode/d v = ∂ode/∂v + Σ_c (∂ode/∂y_c) Σ_a (∂g_c/∂a)(∂a/∂v)
+
+  with ∂ode/∂y_c and ∂a/∂v by CasADi AD of the (small) explicit part -- L(t, x),
+  the dilatation, a coupling -- and ∂g_c/∂a the compiled Jacobian blocks, only
+  the rows of g_c the ODE reads.
+
+CasADi honours a custom Jacobian only through a call, so the oracle is an MX
+call of the SX Function that carries it.  Derivatives beyond the first (e.g.
+integrator sensitivities) are not available on this path; CasADi refuses them
+naming the external, and ``graph="sx"`` gives them.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from ..runtime.casadi_externals import ARGUMENTS, SIZES
+
+__all__ = ["Recorder", "oracle"]
+
+
+class Recorder:
+    """The model's ``*_expr`` interface, recording calls and returning placeholders."""
+
+    def __init__(self, externals):
+        self.externals = externals
+        self.calls = []          # (kind, args, placeholder)
+
+    def rhs_expr(self, x, L, p):
+        return self._record("rhs", (x, L, p))
+
+    def stress_expr(self, x, p):
+        return self._record("stress", (x, p))
+
+    def energetics_expr(self, x, L, p):
+        return self._record("energetics", (x, L, p))
+
+    def _record(self, kind, args):
+        if self.calls:
+            earlier = ca.vertcat(*[y for _, _, y in self.calls])
+            for name, a in zip(ARGUMENTS[kind], args):
+                if ca.depends_on(ca.SX(a), earlier):
+                    raise ValueError(f"{kind}: argument {name} depends on another model function's output; "
+                                     f"the compiled graph takes model-function arguments in t, x and p only "
+                                     f"(use graph='sx')")
+        y = ca.SX.sym(f"{kind}{len(self.calls)}", SIZES[kind])
+        self.calls.append((kind, tuple(ca.SX(a) for a in args), y))
+        return y
+
+
+def oracle(name, recorder: Recorder, t, x, p, ode):
+    """The DAE Function (inputs t, x, z, p, u; outputs ode, alg, quad, zero) of ``ode`` for CVODES.
+
+    Built once per structure: steps whose ODE and model-call arguments print the
+    same (the same L(t, x) and coupling; p is an input) share the Function.
+    """
+    ext = recorder.externals
+    key = (str(ode), tuple(str(a) for _, args, _ in recorder.calls for a in args), str(t), str(x), str(p))
+    if key in ext.oracles:
+        ext.oracles.move_to_end(key)
+        return ext.oracles[key]
+    built = _build(name, recorder, t, x, p, ode)
+    ext.oracles[key] = built
+    if len(ext.oracles) > _CACHED_ORACLES:
+        ext.oracles.popitem(last=False)
+    return built
+
+
+_CACHED_ORACLES = 64
+
+
+def _build(name, recorder, t, x, p, ode):
+    ext = recorder.externals
+    placeholders = [y for _, _, y in recorder.calls]
+    values = [ext.value(kind, args) for kind, args, _ in recorder.calls]
+
+    def evaluated(e):
+        return ca.substitute([e], placeholders, values)[0] if placeholders else e
+
+    # one Jacobian of everything in v = (t, x, p), split into its t, x, p blocks at the end
+    v = ca.vertcat(t, x, p)
+    J = ca.jacobian(ode, v)
+    if placeholders:
+        A_all = ca.jacobian(ode, ca.vertcat(*placeholders))
+        start = 0
+        for kind, args, y in recorder.calls:
+            A = A_all[:, start:start + y.numel()]
+            start += y.numel()
+            if A.nnz() == 0:
+                continue
+            rows = sorted(set(A.sparsity().get_col()))      # the components of y_c that the ODE reads
+            dy = ca.SX(len(rows), v.numel())
+            for a, block in zip(args, ext.blocks(kind, args)):
+                da = ca.jacobian(a, v)
+                if da.nnz():
+                    dy += ca.mtimes(block[rows, :], da)
+            J += ca.mtimes(A[:, rows], dy)
+    J = evaluated(J)
+    n_x = x.numel()
+    jac = {"t": J[:, 0], "x": J[:, 1:1 + n_x], "p": J[:, 1 + n_x:]}
+    z, u, empty = ca.SX.sym("z", 0), ca.SX.sym("u", 0), ca.SX(0, 1)
+    ins, outs = [t, x, z, p, u], [evaluated(ode), empty, empty, empty]
+    in_names, out_names = ca.dyn_in(), ca.dyn_out()
+    blocks, block_names = [], []
+    for oname, o in zip(out_names, outs):
+        for iname, i in zip(in_names, ins):
+            known = oname == "ode" and iname in jac
+            blocks.append(jac[iname] if known else ca.SX(o.numel(), i.numel()))
+            block_names.append(f"jac_{oname}_{iname}")
+    nominal = [ca.SX.sym(f"out_{n}", ca.Sparsity(o.size1(), o.size2())) for n, o in zip(out_names, outs)]
+    inner_name = f"{name}_compiled"
+    jacobian = ca.Function(f"jac_{inner_name}", ins + nominal, blocks,
+                           in_names + [f"out_{n}" for n in out_names], block_names)
+    inner = ca.Function(inner_name, ins, outs, in_names, out_names,
+                        {"custom_jacobian": jacobian, "jac_penalty": 0, "never_inline": True})
+    mx = [ca.MX.sym(n, i.sparsity()) for n, i in zip(in_names, ins)]
+    return ca.Function(name, mx, inner.call(mx), in_names, out_names)

@@ -1,0 +1,142 @@
+"""CVODES on the generated C (drivers.compiled_ode): the assembled Jacobian is CasADi AD of the SX ODE,
+a wrong block is caught, and whole paths agree with the SX graph."""
+import casadi as ca
+import numpy as np
+import pytest
+
+from symgran.drivers.compiled_ode import Recorder
+from symgran.drivers.coupling import sliding_block
+from symgran.drivers.strain_path import StrainStep, constant, ramp, run_strain_path, step_dae
+from symgran.examples import paper
+from tests.conftest import table5_state, unimodular
+
+
+def _fig1_L(t):
+    J = 1 + 0.1 * (ca.cos(ca.pi * t) - 1)
+    rate = -0.1 * ca.pi * ca.sin(ca.pi * t) / J / 3
+    return [rate, 0, 0, 0, rate, 0, 0, 0, rate]
+
+
+CASES = {
+    "constant shear": (StrainStep(1.0, constant([0, 1e-3, 0, 0, 0, 0, 0, 0, 0])), None),
+    "ramp": (StrainStep(1.0, ramp([0, 1e-3, 0, 0, -1e-4, 0, 0, 0, 0], [0, -1e-3, 0, 0, 0, 0, 0, 0, 2e-4], 0.0, 1.0)),
+             None),
+    "fig1 dilatation L(t)": (StrainStep(1.0, _fig1_L), None),
+    "sliding block": (StrainStep(1.0, constant(np.zeros(9))), sliding_block(0.05, 0.8, 0.01)),
+}
+
+
+def _points(coupling, n=5, seed=3):
+    rng = np.random.default_rng(seed)
+    X = np.tile(np.concatenate([table5_state(), [1.0, 0.0]]), (n, 1))
+    X[:, 1:7] += 1e-3 * rng.normal(size=(n, 6))
+    X[:, 3] = unimodular(X[:, 1], X[:, 2], X[:, 4], X[:, 5], X[:, 6])
+    X[:, 7] = rng.uniform(0.57, 0.63, n)
+    X[:, 8] = rng.uniform(0.95, 1.05, n)
+    if coupling is not None:
+        X = np.column_stack([X, rng.uniform(0, 1e-3, n), rng.uniform(-1e-2, 1e-2, n), rng.uniform(0, 10, n)])
+    return X, rng.uniform(0.1, 0.9, n)
+
+
+def _jacobians(model, externals, step, coupling):
+    """f(t, x, p) -> (ode, d/dt, d/dx, d/dp) of the step's DAE, on the SX graph or the compiled oracle."""
+    nx = 10 + (0 if coupling is None else 3)
+    ts, xs, ps = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", len(model.parameter_names))
+    dae, _ = step_dae(model, externals, step, coupling, ts, xs, ps)
+    if externals is None:
+        ode = dae["ode"]
+        return ca.Function("ref", [ts, xs, ps], [ode, ca.jacobian(ode, ts), ca.jacobian(ode, xs),
+                                                  ca.jacobian(ode, ps)])
+    J = dae.factory("J", ca.dyn_in(), ["ode", "jac:ode:t", "jac:ode:x", "jac:ode:p"])
+    z, u = ca.DM(0, 1), ca.DM(0, 1)
+    return lambda t, x, p: J(t, x, z, p, u)
+
+
+def _relative(a, b):
+    """Largest |a - b| over the largest |b| of the same row (rows are states of different units)."""
+    a, b = np.atleast_2d(np.array(a)), np.atleast_2d(np.array(b))
+    scale = np.max(np.abs(b), axis=1, keepdims=True) + 1e-300
+    return float(np.max(np.abs(a - b) / scale))
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_assembled_jacobian_is_casadi_ad_of_the_sx_ode(model, P, case):
+    step, coupling = CASES[case]
+    ref = _jacobians(model, None, step, coupling)
+    got = _jacobians(model, model.casadi_externals(), step, coupling)
+    X, T = _points(coupling)
+    for x, t in zip(X, T):
+        for name, a, b in zip(("ode", "d/dt", "d/dx", "d/dp"), got(t, x, P), ref(t, x, P)):
+            assert _relative(a, b) < 1e-9, (case, name)
+
+
+@pytest.mark.parametrize("case, broken, output", [
+    ("constant shear", ("rhs", 0), 2),            # df/dx, seen in d/dx
+    ("fig1 dilatation L(t)", ("rhs", 1), 1),      # df/dL, seen in d/dt through L(t)
+    ("constant shear", ("rhs", 2), 3),            # df/dp, seen in d/dp
+    ("sliding block", ("stress", 0), 2),          # dT/dx, seen in d/dx through the block's T12
+    ("sliding block", ("energetics", 1), 2),      # de/dL, seen in d/dx through L12 = udot / H
+])
+def test_a_wrong_block_is_caught(model, P, monkeypatch, case, broken, output):
+    """The same comparison fails when one compiled Jacobian block is off by 1 %."""
+    ext = model.casadi_externals()
+    right = ext.blocks
+
+    def wrong(kind, args):
+        blocks = right(kind, args)
+        return [b * 1.01 if (kind, k) == broken else b for k, b in enumerate(blocks)]
+
+    monkeypatch.setattr(ext, "blocks", wrong)
+    monkeypatch.setattr(ext, "oracles", type(ext.oracles)())       # no Function built before the break
+    step, coupling = CASES[case]
+    x, t = _points(coupling)[0][0], 0.5
+    got = _jacobians(model, ext, step, coupling)(t, x, P)
+    ref = _jacobians(model, None, step, coupling)(t, x, P)
+    assert _relative(got[output], ref[output]) > 1e-3
+
+
+def test_model_calls_of_model_outputs_are_refused(model):
+    rec = Recorder(model.casadi_externals())
+    x, L, p = ca.SX.sym("x", 8), ca.SX.sym("L", 9), ca.SX.sym("p", len(model.parameter_names))
+    T = rec.stress_expr(x, p)
+    with pytest.raises(ValueError, match="argument L depends on another model function's output"):
+        rec.rhs_expr(x, ca.vertcat(T, T[:3]), p)
+
+
+def _columns(tr):
+    return np.column_stack([tr.columns["p"], tr.columns["T12"], tr.columns["phi_s"]])
+
+
+@pytest.mark.parametrize("fig", ["fig3", "fig6"])
+def test_paths_on_the_compiled_graph_agree_with_the_sx_graph(model, fig):
+    a = next(iter(getattr(paper, fig)(model, graph="sx").values()))
+    b = next(iter(getattr(paper, fig)(model, graph="compiled").values()))
+    assert a.t.shape == b.t.shape
+    err = np.max(np.abs(_columns(b) - _columns(a)), axis=0) / np.max(np.abs(_columns(a)), axis=0)
+    assert np.all(err < 1e-6), err         # the integration tolerance's size, both at rtol 1e-10
+
+
+def test_steps_of_one_structure_share_one_function(model):
+    ext = model.casadi_externals()
+    ext.oracles.clear()
+    curves = paper.fig1(model, graph="compiled")        # 3 curves x 2 steps, one L(t)
+    assert len(ext.oracles) == 1 and len(curves) == 3
+
+
+def test_graph_is_checked(model):
+    with pytest.raises(ValueError, match="graph = 'jit': must be 'auto', 'compiled' or 'sx'"):
+        run_strain_path(model, table5_state(), [CASES["ramp"][0]], graph="jit")
+
+
+def test_without_a_compiler_auto_runs_on_sx_and_compiled_refuses(monkeypatch, tmp_path):
+    from symgran.codegen.compile import CompileError
+    from symgran.runtime import Model
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    m = Model("granular")
+    steps = [CASES["constant shear"][0]]
+    with pytest.warns(RuntimeWarning, match="using the generated numpy kernels instead"):
+        tr = run_strain_path(m, table5_state(), steps, samples=20)
+    assert np.all(np.isfinite(tr.x))
+    with pytest.raises(CompileError):
+        run_strain_path(m, table5_state(), steps, samples=20, graph="compiled")
