@@ -33,6 +33,7 @@ from symgran import Model  # noqa: E402
 from symgran.codegen.compile import CompileError, compile_functions  # noqa: E402
 from symgran.examples import paper  # noqa: E402
 from symgran.integrate.material_point import material_point_update  # noqa: E402
+from symgran.runtime.c_library import CLibrary  # noqa: E402
 
 ACCURACY = 1e-6          # required relative accuracy in p, T12, phi_s at equal accuracy
 REFERENCE_RTOL = 1e-11
@@ -216,21 +217,31 @@ def _handwritten_case(fig, rtol, atol, counter, samples):
 SAMPLES = {"fig1": 2000, "fig3": 4000, "fig4": 4000, "fig5": 4000, "fig6": 20000}
 
 
+def _forget_built_steps(model):
+    """Drop the step Functions that earlier runs built, so that each timed run builds its own
+    (within a run, steps of one structure still share one, as in ``symgran paper all``)."""
+    if isinstance(model.kernels(), CLibrary):
+        model.casadi_externals().oracles.clear()
+
+
 def comparison(model, figures, repeat, hw_rtols):
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for fig in figures:
             ref = _symgran_case(model, fig, rtol=REFERENCE_RTOL, atol=1e-14)
             default_err = max(_error(v, ref[k]) for k, v in _symgran_case(model, fig).items())
-            for sym_rtol in hw_rtols + [1e-10]:      # symgran too at the loosest tolerance that is accurate enough
+            for sym_rtol in hw_rtols + [1e-10, 3e-11]:   # symgran too at the loosest tolerance accurate enough
                 sym_err = max(_error(v, ref[k]) for k, v in _symgran_case(model, fig, rtol=sym_rtol).items())
                 if sym_err <= ACCURACY:
                     break
 
-            def run_symgran(sym_rtol=sym_rtol):
-                curves = getattr(paper, fig)(model, rtol=sym_rtol)
+            def run_symgran(sym_rtol=sym_rtol, graph="auto"):
+                _forget_built_steps(model)
+                kw = {} if fig == "fig5" else {"graph": graph}     # fig. 5 runs on IDAS (SX graph)
+                curves = getattr(paper, fig)(model, rtol=sym_rtol, **kw)
                 paper._write_trajectories(os.path.join(tmp, f"{fig}.csv"), curves, "curve")
             t_sym = median_time(run_symgran, repeat)
+            t_sym_sx = t_sym if fig == "fig5" else median_time(lambda: run_symgran(graph="sx"), repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
                 counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
@@ -243,7 +254,8 @@ def comparison(model, figures, repeat, hw_rtols):
                 chosen = {"rtol": rtol, "error": err, "calls": counter.calls}
                 if err <= ACCURACY:
                     break
-            row = {"figure": fig, "symgran_seconds": t_sym, "symgran_error": sym_err, "symgran_rtol": sym_rtol,
+            row = {"figure": fig, "symgran_seconds": t_sym, "symgran_sx_seconds": t_sym_sx,
+                   "symgran_error": sym_err, "symgran_rtol": sym_rtol,
                    "symgran_default_tolerance_error": default_err}
             if chosen and chosen.get("error") is not None:
                 rtol = chosen["rtol"]
@@ -269,6 +281,7 @@ def comparison(model, figures, repeat, hw_rtols):
     ok = [r for r in rows if "ratio" in r]
     if ok:
         rows.append({"figure": "together", "symgran_seconds": sum(r["symgran_seconds"] for r in ok),
+                     "symgran_sx_seconds": sum(r["symgran_sx_seconds"] for r in ok),
                      "handwritten_seconds": sum(r["handwritten_seconds"] for r in ok),
                      "ratio": sum(r["handwritten_seconds"] for r in ok) / sum(r["symgran_seconds"] for r in ok),
                      "equal_accuracy": all(r["equal_accuracy"] for r in ok)})
@@ -312,14 +325,17 @@ def print_table(results):
     for r in results["end_to_end"]:
         print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
-    print(f"{'':9s} {'symgran s':>10s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} {'error':>9s} {'rtol':>7s} "
-          f"{'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
+    print("   (symgran s: CVODES on the compiled graph, as by default; SX s: the same on the SX graph)")
+    print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} {'error':>9s} "
+          f"{'rtol':>7s} {'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
     for r in results["comparison"]:
         if "handwritten_failure" in r:
-            print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r['symgran_error']):>9s}  "
+            print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
+                  f"{_fmt(r['symgran_error']):>9s}  "
                   f"hand-written failed: {r['handwritten_failure'][:60]}")
             continue
-        print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_error')):>9s} "
+        print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
+              f"{_fmt(r.get('symgran_error')):>9s} "
               f"{_fmt(r.get('symgran_rtol'), '.0e'):>7s} {_fmt(r['handwritten_seconds']):>9s} {_fmt(r.get('handwritten_error')):>9s} "
               f"{_fmt(r.get('handwritten_rtol'), '.0e'):>7s} {_fmt(r.get('handwritten_rhs_calls'), 'd'):>7s} "
               f"{_fmt(r.get('handwritten_us_per_rhs')):>8s} {_fmt(r['ratio']):>7s}"
@@ -366,6 +382,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="tiny sizes, one repetition (asserts nothing)")
     ap.add_argument("--out", default=str(HERE / "results.json"))
     ap.add_argument("--only", help="comma-separated sections: evaluations, implicit_step, end_to_end, comparison")
+    ap.add_argument("--figures", help="comma-separated paper figures for the comparison (default: all)")
     args = ap.parse_args(argv)
     model = Model("granular")
     if args.quick:
@@ -375,6 +392,8 @@ def main(argv=None):
         sizes, step_sizes, repeat = [10 ** 3, 10 ** 4, 10 ** 5, 10 ** 6], [10 ** 3, 10 ** 4, 10 ** 5], 3
         figures, hw_rtols = ["fig1", "fig3", "fig4", "fig5", "fig6"], [1e-6, 1e-7, 1e-8, 1e-9]
         e2e_figures, process_figure = ["fig1", "fig2", "fig3", "fig4", "fig5", "fig6"], "all"
+    if args.figures:
+        figures = args.figures.split(",")
     results = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                           f"Python {platform.python_version()}, casadi {ca.__version__}, numpy {np.__version__}",
                "quick": args.quick}

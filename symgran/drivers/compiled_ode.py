@@ -83,7 +83,9 @@ _CACHED_ORACLES = 64
 def _build(name, recorder, t, x, p, ode):
     ext = recorder.externals
     placeholders = [y for _, _, y in recorder.calls]
-    values = [ext.value(kind, args) for kind, args, _ in recorder.calls]
+    calls = [(kind, args) for kind, args, _ in recorder.calls]
+    values = ext.values(calls)
+    shared = ext.shared_blocks(calls)
 
     def evaluated(e):
         return ca.substitute([e], placeholders, values)[0] if placeholders else e
@@ -101,7 +103,7 @@ def _build(name, recorder, t, x, p, ode):
                 continue
             rows = sorted(set(A.sparsity().get_col()))      # the components of y_c that the ODE reads
             dy = ca.SX(len(rows), v.numel())
-            for a, block in zip(args, ext.blocks(kind, args)):
+            for a, block in zip(args, ext.blocks(kind, args, shared)):
                 da = ca.jacobian(a, v)
                 if da.nnz():
                     dy += ca.mtimes(block[rows, :], da)

@@ -11,6 +11,7 @@ integrated alongside.  Output is on a grid that includes every step boundary.
 from __future__ import annotations
 
 import csv
+import os
 from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
@@ -105,20 +106,21 @@ class Trajectory:
         """The normative columns (then any extra ones), each value as repr(float): shortest exact round trip.
 
         The values are formatted by the compiled formatter (``runtime.fast_csv``, the same bytes
-        as repr, about ten times faster), or in Python without a C compiler.
+        as repr, about ten times faster, on every core), or in Python without a C compiler.
         """
         from ..runtime.fast_csv import csv_rows
         names = list(CSV_COLUMNS) + list(self.extra_columns)
         cols = ([curve_name] if curve is not None else []) + names
         table = np.column_stack([np.asarray(self.columns[c], dtype=float) for c in names])
         prefix = "" if curve is None else _csv_field(curve) + ","
-        rows = csv_rows(table, prefix)
-        if rows is None:
-            rows = "".join(prefix + ",".join(map(repr, row)) + "\r\n" for row in table.tolist()).encode()
+        blocks = csv_rows(table, prefix, threads=os.cpu_count() or 1)
+        if blocks is None:
+            blocks = ["".join(prefix + ",".join(map(repr, row)) + "\r\n" for row in table.tolist()).encode()]
         with open(path, mode + "b") as fh:
             if header:
                 fh.write((",".join(_csv_field(c) for c in cols) + "\r\n").encode())
-            fh.write(rows)
+            for block in blocks:
+                fh.write(block)
 
 
 def _csv_field(value):
@@ -268,7 +270,10 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
                            extra_names) from exc
         T_out.append(grid)
         X_out.append(sol)
-        L_out.append(call_into(Lfun.map(len(grid)), {"t": grid, "x": sol}, ["L"])["L"])
+        if ca.depends_on(Lexpr, ca.vertcat(ts, xs)):
+            L_out.append(call_into(Lfun.map(len(grid)), {"t": grid, "x": sol}, ["L"])["L"])
+        else:                                            # a constant L: one evaluation, not a map
+            L_out.append(np.tile(call_into(Lfun, {"t": grid[0], "x": sol[0]}, ["L"])["L"], (len(grid), 1)))
         S_out.append(np.full(len(grid), k))
         state = sol[-1]
         t_start = grid[-1]

@@ -21,6 +21,8 @@
  *   ext_stress_jac_p(x, p)        -> dT/dp[6xNP]
  *   ext_energetics(x, L, p)       -> e = [T.D, rho dSigma/dt, D][3]  (11)/(14)
  *   ext_energetics_jac(x, L, p)   -> de/dx[3x8], de/dL[3x9], de/dp[3xNP]
+ *   ext_parts(x, L, p)            -> f, T, e                    (a coupled step's three, at once)
+ *   ext_parts_jac(x, L, p)        -> f_x, f_L, f_p, T_x, T_p, e_x, e_L, e_p
  */
 
 typedef long long int sg_casadi_int;
@@ -158,3 +160,35 @@ int SG_EXT(ext_energetics_jac)(const double **arg, double **res, sg_casadi_int *
 }
 SG_EXTERNAL_API(ext_energetics_jac, 3, 3, SG_LIST(sg_s_x, sg_s_L, sg_s_p), SG_LIST(sg_s_ex, sg_s_eL, sg_s_ep),
                 SG_LIST("x", "L", "p"), SG_LIST("e_x", "e_L", "e_p"))
+
+/* All three at one point, for a coupled step that reads them together: one call instead of three. */
+int SG_EXT(ext_parts)(const double **arg, double **res, sg_casadi_int *iw, double *w, int mem)
+{
+    (void)iw; (void)w; (void)mem;
+    if (res[0]) SG_RHS(1, arg[0], arg[1], arg[2], 0, res[0]);
+    if (res[1]) SG_STRESS(1, arg[0], arg[2], 0, res[1]);
+    if (res[2]) SG_ENERGETICS(1, arg[0], arg[1], arg[2], 0, res[2]);
+    return 0;
+}
+SG_EXTERNAL_API(ext_parts, 3, 3, SG_LIST(sg_s_x, sg_s_L, sg_s_p), SG_LIST(sg_s_f, sg_s_T, sg_s_e),
+                SG_LIST("x", "L", "p"), SG_LIST("f", "T", "energetics"))
+
+int SG_EXT(ext_parts_jac)(const double **arg, double **res, sg_casadi_int *iw, double *w, int mem)
+{
+    double f[8], fx[64], fL[72], fp[8 * SG_NP], T[6], Tx[48], Tp[6 * SG_NP];
+    double e[3], ex[24], eL[27], ep[3 * SG_NP];
+    (void)iw; (void)w; (void)mem;
+    SG_RHS_JAC(1, arg[0], arg[1], arg[2], 0, f, fx, fL);
+    SG_RHS_JAC_P(1, arg[0], arg[1], arg[2], 0, f, fp);
+    SG_STRESS_JAC(1, arg[0], arg[2], 0, T, Tx);
+    SG_STRESS_JAC_P(1, arg[0], arg[2], 0, T, Tp);
+    SG_ENERGETICS_JAC(1, arg[0], arg[1], arg[2], 0, e, ex, eL, ep);
+    const double *blocks[8] = {fx, fL, fp, Tx, Tp, ex, eL, ep};
+    const int rows[8] = {8, 8, 8, 6, 6, 3, 3, 3}, cols[8] = {8, 9, SG_NP, 8, SG_NP, 8, 9, SG_NP};
+    for (int k = 0; k < 8; ++k)
+        if (res[k]) sg_to_column_major(blocks[k], rows[k], cols[k], res[k]);
+    return 0;
+}
+SG_EXTERNAL_API(ext_parts_jac, 3, 8, SG_LIST(sg_s_x, sg_s_L, sg_s_p),
+                SG_LIST(sg_s_fx, sg_s_fL, sg_s_fp, sg_s_Tx, sg_s_Tp, sg_s_ex, sg_s_eL, sg_s_ep),
+                SG_LIST("x", "L", "p"), SG_LIST("f_x", "f_L", "f_p", "T_x", "T_p", "e_x", "e_L", "e_p"))

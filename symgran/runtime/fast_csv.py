@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -59,22 +60,40 @@ def _library():
     return lib
 
 
-def csv_rows(table, prefix: str = "") -> memoryview | None:
-    """``prefix`` + the row's values as repr, joined by ',', + CRLF, for every row, as a bytes-like
-    view (write it to a binary file); None without C."""
+def csv_rows(table, prefix: str = "", threads: int = 1) -> list | None:
+    """``prefix`` + the row's values as repr, joined by ',', + CRLF, for every row: a list of bytes-like
+    views, in order (write each to a binary file); None without C.
+
+    With ``threads`` > 1 a large table is cut into that many blocks of rows, formatted concurrently
+    (ctypes releases the GIL), each into its own buffer: the views are the blocks.
+    """
     lib = _library()
     if lib is None:
         return None
     a = np.ascontiguousarray(table, dtype=np.float64)
     if a.ndim != 2:
         raise ValueError(f"csv_rows: a table of rows is 2-D, got shape {a.shape}")
+    if int(threads) < 1:
+        raise ValueError(f"csv_rows: threads = {threads!r} must be an integer >= 1")
     p = prefix.encode()
-    cap = a.shape[0] * (len(p) + 33 * a.shape[1] + 2)
-    buf = np.empty(max(cap, 1), dtype=np.uint8)
-    n = lib.sg_csv_rows(a.ctypes.data, a.shape[0], a.shape[1], p, len(p), buf.ctypes.data, cap)
-    if n < 0:
-        raise RuntimeError("csv_rows: output buffer too small (a bug)")
-    return memoryview(buf)[:n]
+    k = max(1, min(int(threads), a.shape[0] // _MIN_ROWS_PER_THREAD))
+    edges = [a.shape[0] * j // k for j in range(k + 1)]
+
+    def block(lo, hi):
+        cap = (hi - lo) * (len(p) + 33 * a.shape[1] + 2)
+        buf = np.empty(max(cap, 1), dtype=np.uint8)
+        n = lib.sg_csv_rows(a[lo:hi].ctypes.data, hi - lo, a.shape[1], p, len(p), buf.ctypes.data, cap)
+        if n < 0:
+            raise RuntimeError("csv_rows: output buffer too small (a bug)")
+        return memoryview(buf)[:n]
+
+    if k == 1:
+        return [block(0, a.shape[0])]
+    with ThreadPoolExecutor(k) as pool:
+        return list(pool.map(block, edges[:-1], edges[1:]))
+
+
+_MIN_ROWS_PER_THREAD = 2000   # below this a thread costs more than it formats
 
 
 def repr_many(values) -> list | None:

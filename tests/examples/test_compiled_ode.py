@@ -82,8 +82,8 @@ def test_a_wrong_block_is_caught(model, P, monkeypatch, case, broken, output):
     ext = model.casadi_externals()
     right = ext.blocks
 
-    def wrong(kind, args):
-        blocks = right(kind, args)
+    def wrong(kind, args, shared=None):
+        blocks = right(kind, args, shared)
         return [b * 1.01 if (kind, k) == broken else b for k, b in enumerate(blocks)]
 
     monkeypatch.setattr(ext, "blocks", wrong)
@@ -140,3 +140,22 @@ def test_without_a_compiler_auto_runs_on_sx_and_compiled_refuses(monkeypatch, tm
     assert np.all(np.isfinite(tr.x))
     with pytest.raises(CompileError):
         run_strain_path(m, table5_state(), steps, samples=20, graph="compiled")
+
+
+def test_calls_at_one_point_share_one_external_call_and_others_do_not(model):
+    ext = model.casadi_externals()
+    x, y, L, p = ca.SX.sym("x", 8), ca.SX.sym("y", 8), ca.SX.sym("L", 9), ca.SX.sym("p", len(model.parameter_names))
+    assert ext.one_point([("rhs", (x, L, p)), ("stress", (x, p))]) is not None
+    assert ext.one_point([("rhs", (x, L, p)), ("stress", (y, p))]) is None          # T read elsewhere
+    assert ext.one_point([("rhs", (x, L, p)), ("energetics", (x, 2 * L, p))]) is None
+    assert ext.one_point([("rhs", (x, L, p))]) is None                              # one call: ext_rhs
+    # shared or not, the values and blocks are the same numbers
+    calls = [("rhs", (x, L, p)), ("stress", (x, p)), ("energetics", (x, L, p))]
+    shared = ext.shared_blocks(calls)
+    rng = np.random.default_rng(1)
+    xv, Lv, pv = table5_state(), rng.uniform(-1, 1, 9), model.parameters()
+    for (kind, args), merged in zip(calls, ext.values(calls)):
+        alone = ext.values([(kind, args)])[0]
+        f = ca.Function("f", [x, L, p], [merged - alone] + [a - b for a, b in zip(ext.blocks(kind, args, shared),
+                                                                               ext.blocks(kind, args))])
+        assert all(np.max(np.abs(np.array(r))) == 0.0 for r in f(xv, Lv, pv)), kind

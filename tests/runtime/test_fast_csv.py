@@ -55,16 +55,27 @@ def test_a_broken_formatter_is_caught(tmp_path, monkeypatch):
 def test_csv_rows_are_the_python_rows():
     table = _values(3000, seed=1)[:2990].reshape(-1, 13)
     expected = "".join('"a,b",' + ",".join(map(repr, row)) + "\r\n" for row in table.tolist()).encode()
-    assert bytes(fast_csv.csv_rows(table, '"a,b",')) == expected
+    assert b"".join(fast_csv.csv_rows(table, '"a,b",')) == expected
     with pytest.raises(ValueError, match="2-D"):
         fast_csv.csv_rows(table.ravel())
+    with pytest.raises(ValueError, match="threads = 0 must be an integer >= 1"):
+        fast_csv.csv_rows(table, threads=0)
+
+
+def test_threaded_csv_rows_are_the_same_bytes_in_blocks():
+    table = _values(30000, seed=2)[:30000].reshape(-1, 5)  # 6000 rows: three blocks of 2000
+    one = fast_csv.csv_rows(table, "c,")
+    three = fast_csv.csv_rows(table, "c,", threads=3)
+    assert len(one) == 1 and len(three) == 3
+    assert b"".join(three) == bytes(one[0])
+    assert all(bytes(b).endswith(b"\r\n") and bytes(b).startswith(b"c,") for b in three)
 
 
 def test_trajectory_csv_is_the_same_bytes_with_and_without_c(model, tmp_path, monkeypatch):
     from symgran.examples.paper import fig3
     tr = next(iter(fig3(model, samples=300).values()))
     tr.write_csv(tmp_path / "c.csv", curve="x")
-    monkeypatch.setattr(fast_csv, "csv_rows", lambda table, prefix="": None)
+    monkeypatch.setattr(fast_csv, "csv_rows", lambda table, prefix="", threads=1: None)
     tr.write_csv(tmp_path / "py.csv", curve="x")
     assert (tmp_path / "c.csv").read_bytes() == (tmp_path / "py.csv").read_bytes()
 
