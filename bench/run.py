@@ -33,7 +33,6 @@ from symgran import Model  # noqa: E402
 from symgran.codegen.compile import CompileError, compile_functions  # noqa: E402
 from symgran.examples import paper  # noqa: E402
 from symgran.integrate.material_point import material_point_update  # noqa: E402
-from symgran.runtime.c_library import CLibrary  # noqa: E402
 
 ACCURACY = 1e-6          # required relative accuracy in p, T12, phi_s at equal accuracy
 REFERENCE_RTOL = 1e-11
@@ -218,10 +217,9 @@ SAMPLES = {"fig1": 2000, "fig3": 4000, "fig4": 4000, "fig5": 4000, "fig6": 20000
 
 
 def _forget_built_steps(model):
-    """Drop the step Functions that earlier runs built, so that each timed run builds its own
+    """Drop the step integrators that earlier runs built, so that each timed run builds its own
     (within a run, steps of one structure still share one, as in ``symgran paper all``)."""
-    if isinstance(model.kernels(), CLibrary):
-        model.casadi_externals().oracles.clear()
+    model.built_steps.clear()
 
 
 def comparison(model, figures, repeat, hw_rtols):

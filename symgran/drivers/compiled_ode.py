@@ -60,24 +60,8 @@ class Recorder:
 
 
 def oracle(name, recorder: Recorder, t, x, p, ode):
-    """The DAE Function (inputs t, x, z, p, u; outputs ode, alg, quad, zero) of ``ode`` for CVODES.
-
-    Built once per structure: steps whose ODE and model-call arguments print the
-    same (the same L(t, x) and coupling; p is an input) share the Function.
-    """
-    ext = recorder.externals
-    key = (str(ode), tuple(str(a) for _, args, _ in recorder.calls for a in args), str(t), str(x), str(p))
-    if key in ext.oracles:
-        ext.oracles.move_to_end(key)
-        return ext.oracles[key]
-    built = _build(name, recorder, t, x, p, ode)
-    ext.oracles[key] = built
-    if len(ext.oracles) > _CACHED_ORACLES:
-        ext.oracles.popitem(last=False)
-    return built
-
-
-_CACHED_ORACLES = 64
+    """The DAE Function (inputs t, x, z, p, u; outputs ode, alg, quad, zero) of ``ode`` for CVODES."""
+    return _build(name, recorder, t, x, p, ode)
 
 
 def _build(name, recorder, t, x, p, ode):

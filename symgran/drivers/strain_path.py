@@ -13,15 +13,14 @@ from __future__ import annotations
 import csv
 import os
 from dataclasses import dataclass, field
-import casadi as ca
 import numpy as np
 
 from ..runtime.c_library import CLibrary
 from ..runtime.casadi_calls import call_into
 from ..runtime.model import Model
 from ..runtime.tensors import sym_matrix
-from .compiled_ode import Recorder, oracle
-from .coupling import L_INDEX, Coupling
+from .coupling import Coupling
+from .step_ode import build_step, step_dae
 
 __all__ = ["StrainStep", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "step_dae", "CSV_COLUMNS"]
 
@@ -182,25 +181,6 @@ def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
                      _partial(model, P, T_out, X_out, L_out, S_out, extra_names))
 
 
-def _coupled_L(cas, step, ts, xs, ps, coupling, stress_names):
-    """The step's L with the coupling's components set from its states."""
-    L = [ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)]
-    if coupling is None:
-        return ca.vertcat(*L), []
-    y = xs[10:10 + len(coupling.names)]
-    for name, value in coupling.L(y, ts).items():
-        if name not in L_INDEX:
-            raise ValueError(f"coupling sets {name!r}, which is not one of {', '.join(L_INDEX)}")
-        L[L_INDEX[name]] = value
-    T = cas.stress_expr(xs[:8], ps)
-    Td = {n: T[i] for i, n in enumerate(stress_names)}
-    Td["p"] = -(Td["T11"] + Td["T22"] + Td["T33"]) / 3
-    Lv = ca.vertcat(*L)
-    dy = coupling.rhs(y, Td, ts)
-    dissipation = cas.energetics_expr(xs[:8], Lv, ps)[2]
-    return Lv, [ca.vertcat(*dy), dissipation]
-
-
 def _externals(model, graph):
     """The compiled externals for ``graph``, or None for the SX graph."""
     if graph not in ("auto", "compiled", "sx"):
@@ -210,18 +190,6 @@ def _externals(model, graph):
     if graph == "auto" and not isinstance(model.kernels(), CLibrary):   # no compiler: said once by kernels()
         return None
     return model.casadi_externals()
-
-
-def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
-    """One step's ODE for CVODES, and its L(t, x): on the SX graph (externals None, a dae dict) or
-    on the compiled externals (a Function with the chain-rule Jacobian, ``drivers.compiled_ode``)."""
-    cas = model.casadi_graphs() if externals is None else Recorder(externals)
-    Lexpr, extra_rates = _coupled_L(cas, step, ts, xs, ps, coupling, model.stress_names)
-    f = cas.rhs_expr(xs[:8], Lexpr, ps)
-    ode = ca.vertcat(f, xs[8] * (Lexpr[0] + Lexpr[4] + Lexpr[8]), Lexpr[1], *extra_rates)
-    if externals is None:
-        return {"x": xs, "p": ps, "t": ts, "ode": ode}, Lexpr
-    return oracle(name, cas, ts, xs, ps, ode), Lexpr
 
 
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
@@ -249,31 +217,30 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     total = sum(s.duration for s in steps)
     n_extra = 0 if coupling is None else len(coupling.names) + 1
     extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
-    xs = ca.SX.sym("x", 10 + n_extra)
-    ps = ca.SX.sym("p", len(P))
-    ts = ca.SX.sym("t")
+    n_x = 10 + n_extra
+    options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)}
     state = np.concatenate([x0, [J0, gamma0], [] if coupling is None else [*coupling.y0, dissipated0]])
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
     t_start = t0
     for k, step in enumerate(steps):
-        dae, Lexpr = step_dae(model, externals, step, coupling, ts, xs, ps, f"ode{k}")
         grid = _step_grid(step, total, samples, t_start)
-        integ = ca.integrator(f"step{k}", "cvodes", dae, t_start, grid,
-                              {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)})
-        Lfun = ca.Function("Lt", [ts, xs], [Lexpr], ["t", "x"], ["L"])
+        built = build_step(model, externals, step, coupling, n_x, len(grid), options)
+        P_full = built.parameters(P, t_start, step.duration)
         if k == 0:
-            L_out.append(call_into(Lfun, {"t": t_start, "x": state}, ["L"])["L"])
+            L_out.append(call_into(built.L, {"t": 0.0, "x": state, "p": P_full}, ["L"])["L"])
         try:
-            sol = call_into(integ, {"x0": state, "p": P}, ["xf"])["xf"]
+            sol = call_into(built.integrator, {"x0": state, "p": P_full}, ["xf"])["xf"]
         except RuntimeError as exc:
             raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
                            extra_names) from exc
         T_out.append(grid)
         X_out.append(sol)
-        if ca.depends_on(Lexpr, ca.vertcat(ts, xs)):
-            L_out.append(call_into(Lfun.map(len(grid)), {"t": grid, "x": sol}, ["L"])["L"])
-        else:                                            # a constant L: one evaluation, not a map
-            L_out.append(np.tile(call_into(Lfun, {"t": grid[0], "x": sol[0]}, ["L"])["L"], (len(grid), 1)))
+        if built.L_values is None:
+            tau = np.arange(1, len(grid) + 1) / len(grid)
+            L_out.append(call_into(built.L_on_grid, {"t": tau, "x": sol, "p": np.tile(P_full, (len(grid), 1))},
+                                   ["L"])["L"])
+        else:                                            # a constant L: its values, not a map
+            L_out.append(np.tile(built.L_values, (len(grid), 1)))
         S_out.append(np.full(len(grid), k))
         state = sol[-1]
         t_start = grid[-1]

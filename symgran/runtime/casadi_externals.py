@@ -16,8 +16,6 @@ external call is about as large as the C inside.
 """
 from __future__ import annotations
 
-from collections import OrderedDict
-
 __all__ = ["CasadiExternals", "ARGUMENTS", "SIZES"]
 
 ARGUMENTS = {"rhs": ("x", "L", "p"), "stress": ("x", "p"), "energetics": ("x", "L", "p")}
@@ -41,7 +39,6 @@ class CasadiExternals:
         import casadi as ca
         path = str(model.c_library().external_path())
         self.functions = {n: ca.external(f"{model.name}_{n}", path) for n in EXTERNALS}
-        self.oracles = OrderedDict()    # drivers.compiled_ode's built step Functions, by structure
 
     @staticmethod
     def one_point(calls):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+from collections import OrderedDict
 import warnings
 from pathlib import Path
 
@@ -50,6 +51,8 @@ class Model:
         self._casadi_graphs = None
         self._casadi_backend = None
         self._casadi_externals = None
+        # integrators of path steps, by structure (drivers.step_ode): a cache, dropped when pickled
+        self.built_steps = OrderedDict()
         self._c_libraries = {}
         n = self.numpy
         self.state_names = n.STATE_NAMES

@@ -87,7 +87,6 @@ def test_a_wrong_block_is_caught(model, P, monkeypatch, case, broken, output):
         return [b * 1.01 if (kind, k) == broken else b for k, b in enumerate(blocks)]
 
     monkeypatch.setattr(ext, "blocks", wrong)
-    monkeypatch.setattr(ext, "oracles", type(ext.oracles)())       # no Function built before the break
     step, coupling = CASES[case]
     x, t = _points(coupling)[0][0], 0.5
     got = _jacobians(model, ext, step, coupling)(t, x, P)
@@ -116,11 +115,14 @@ def test_paths_on_the_compiled_graph_agree_with_the_sx_graph(model, fig):
     assert np.all(err < 1e-6), err         # the integration tolerance's size, both at rtol 1e-10
 
 
-def test_steps_of_one_structure_share_one_function(model):
-    ext = model.casadi_externals()
-    ext.oracles.clear()
-    curves = paper.fig1(model, graph="compiled")        # 3 curves x 2 steps, one L(t)
-    assert len(ext.oracles) == 1 and len(curves) == 3
+@pytest.mark.parametrize("graph", ["compiled", "sx"])
+def test_steps_of_one_structure_share_one_integrator(model, graph):
+    model.built_steps.clear()
+    curves = paper.fig1(model, graph=graph)             # 3 curves x 2 steps, one L(t), 1000 outputs each
+    assert len(model.built_steps) == 1 and len(curves) == 3
+    model.built_steps.clear()
+    paper.fig3(model, graph=graph)                      # 5 constant rates, as parameters: one integrator
+    assert len(model.built_steps) == 1
 
 
 def test_graph_is_checked(model):

@@ -1,0 +1,137 @@
+"""One step of a strain-rate path as a CVODES integrator, built once per structure.
+
+A step runs in normalised time tau in [0, 1], t = t_a + tau * delta, so its
+integrator depends only on what the step *is* -- its L(t, x), the coupling --
+and on its number of outputs: t_a, delta and, when L is constant, the nine
+values of L are parameters appended to the model's p.  Building the ODE, its
+Jacobian and CVODES's memory costs about as much as integrating a short step,
+so steps of one structure (the compression and expansion of Fig. 1, the
+constant rates of Fig. 3, every cycle of a cyclic path) share one integrator,
+kept in the Model's ``built_steps`` (the last 64).
+
+The ODE is first written with placeholders for the model's functions
+(``compiled_ode.Recorder``), which also makes its cache key small; it is then
+evaluated on the compiled externals (``compiled_ode.oracle``) or on the model's
+SX graph.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .compiled_ode import Recorder, oracle
+from .coupling import L_INDEX
+
+__all__ = ["BuiltStep", "build_step", "step_dae", "EXTRA_PARAMETERS"]
+
+EXTRA_PARAMETERS = 11          # t_a, delta, and the 9 values of a constant L
+_CACHED_STEPS = 64
+
+
+@dataclass(frozen=True)
+class BuiltStep:
+    integrator: object          # casadi.Function: x0 and p_full -> xf on tau = 1/n ... 1
+    L: object                   # casadi.Function (tau, x, p_full) -> L
+    L_values: np.ndarray | None  # the step's L when it is constant (then it is in p_full)
+    n_out: int
+    L_on_grid: object = None    # L mapped over the n_out outputs (when L is not constant)
+
+    def parameters(self, P, t_start, duration):
+        """p_full = [P, t_a, delta, L values (zeros unless L is constant)]."""
+        Lc = np.zeros(9) if self.L_values is None else self.L_values
+        return np.concatenate([P, [t_start, duration], Lc])
+
+
+def _symbols(n_x, n_p):
+    return (ca.SX.sym("tau"), ca.SX.sym("x", n_x), ca.SX.sym("p", n_p), ca.SX.sym("t_a"), ca.SX.sym("delta"),
+            ca.SX.sym("L_const", 9))
+
+
+def _coupled_L(cas, step, t, xs, ps, coupling, stress_names, depends, L_const):
+    """The step's L with the coupling's components set from its states, and its extra rates.
+
+    An L that depends on none of ``depends`` is replaced by the symbols ``L_const``;
+    its values are returned beside it (else None).
+    """
+    L = [ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(t)]
+    if coupling is not None:
+        y = xs[10:10 + len(coupling.names)]
+        for name, value in coupling.L(y, t).items():
+            if name not in L_INDEX:
+                raise ValueError(f"coupling sets {name!r}, which is not one of {', '.join(L_INDEX)}")
+            L[L_INDEX[name]] = value
+    Lv = ca.vertcat(*L)
+    values = None
+    if L_const is not None and not ca.depends_on(Lv, depends):
+        values = np.array(ca.evalf(Lv), dtype=float).reshape(9)
+        Lv = L_const
+    if coupling is None:
+        return Lv, values, []
+    T = cas.stress_expr(xs[:8], ps)
+    Td = {n: T[i] for i, n in enumerate(stress_names)}
+    Td["p"] = -(Td["T11"] + Td["T22"] + Td["T33"]) / 3
+    dy = coupling.rhs(y, Td, t)
+    dissipation = cas.energetics_expr(xs[:8], Lv, ps)[2]
+    return Lv, values, [ca.vertcat(*dy), dissipation]
+
+
+def _rates(recorder, step, coupling, stress_names, t, xs, ps, depends, L_const):
+    Lv, values, extra = _coupled_L(recorder, step, t, xs, ps, coupling, stress_names, depends, L_const)
+    f = recorder.rhs_expr(xs[:8], Lv, ps)
+    ode = ca.vertcat(f, xs[8] * (Lv[0] + Lv[4] + Lv[8]), Lv[1], *extra)
+    return ode, Lv, values
+
+
+def _on_sx_graph(model, recorder, ode):
+    """``ode`` with each placeholder replaced by the model's SX graph of its function."""
+    if not recorder.calls:
+        return ode
+    g = model.casadi_graphs()
+    values = [getattr(g, f"{kind}_expr")(*args) for kind, args, _ in recorder.calls]
+    return ca.substitute([ode], [y for _, _, y in recorder.calls], values)[0]
+
+
+def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
+    """One step's ODE in real time t, for tests and for callers with their own integrator: a dae
+    dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x)."""
+    rec = Recorder(externals)
+    ode, Lv, _ = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, None, None)
+    if externals is None:
+        return {"x": xs, "p": ps, "t": ts, "ode": _on_sx_graph(model, rec, ode)}, Lv
+    return oracle(name, rec, ts, xs, ps, ode), Lv
+
+
+def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltStep:
+    """The step's integrator over tau in [0, 1] with ``n_out`` equally spaced outputs (built once
+    per structure, output count, graph and options)."""
+    tau, xs, ps, ta, dl, L_const = _symbols(n_x, len(model.parameter_names))
+    ts = ca.SX.sym("t")                 # L(t) and the coupling see a symbol (they may differentiate in t)
+    rec = Recorder(externals)
+    ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, xs), L_const)
+    key = ("sx" if externals is None else "compiled", str(ode), str(Lv),
+           tuple(str(a) for _, args, _ in rec.calls for a in args), n_x, n_out, tuple(sorted(options.items())))
+    cache = model.built_steps
+    if key in cache:
+        cache.move_to_end(key)
+        built = cache[key]
+        return built if values is None else BuiltStep(built.integrator, built.L, values, n_out, built.L_on_grid)
+
+    def in_tau(e):
+        return ca.substitute([e], [ts], [ta + tau * dl])[0]
+    ode, Lv = dl * in_tau(ode), in_tau(Lv)
+    rec.calls = [(kind, tuple(in_tau(a) for a in args), y) for kind, args, y in rec.calls]
+    p_full = ca.vertcat(ps, ta, dl, L_const)
+    if externals is None:
+        dae = {"x": xs, "p": p_full, "t": tau, "ode": _on_sx_graph(model, rec, ode)}
+    else:
+        dae = oracle("step_ode", rec, tau, xs, p_full, ode)
+    grid = np.arange(1, n_out + 1) / n_out
+    integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
+    L = ca.Function("L", [tau, xs, p_full], [Lv], ["t", "x", "p"], ["L"])
+    built = BuiltStep(integ, L, values, n_out, None if values is not None else L.map(n_out))
+    cache[key] = built
+    if len(cache) > _CACHED_STEPS:
+        cache.popitem(last=False)
+    return built
