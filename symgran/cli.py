@@ -75,10 +75,13 @@ def _verify(args) -> int:
 def _paper(args) -> int:
     from .drivers import PathError
     from .examples.paper import FIGURES, run_figure
+    from .runtime import Model
     figs = list(FIGURES) if args.figure == "all" else [args.figure]
+    model = None
     for fig in figs:
         try:
-            _, written = run_figure(fig, args.out, args.model, plots=not args.no_plots)
+            model = Model(args.model) if model is None else model      # one for all figures
+            _, written = run_figure(fig, args.out, args.model, plots=not args.no_plots, model=model)
         except ValueError as exc:
             print(f"symgran paper: error: {exc}", file=sys.stderr)
             return 2

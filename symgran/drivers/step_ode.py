@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..runtime.casadi_calls import call_into
 from .compiled_ode import Recorder, oracle
 from .coupling import L_INDEX
 
@@ -28,6 +29,7 @@ __all__ = ["BuiltStep", "build_step", "step_dae", "EXTRA_PARAMETERS"]
 
 EXTRA_PARAMETERS = 11          # t_a, delta, and the 9 values of a constant L
 _CACHED_STEPS = 64
+_L_BLOCK = 256                 # outputs per call of the mapped L
 
 
 @dataclass(frozen=True)
@@ -36,7 +38,24 @@ class BuiltStep:
     L: object                   # casadi.Function (tau, x, p_full) -> L
     L_values: np.ndarray | None  # the step's L when it is constant (then it is in p_full)
     n_out: int
-    L_on_grid: object = None    # L mapped over the n_out outputs (when L is not constant)
+    L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
+
+    def L_values_on_grid(self, x, P_full):
+        """L at the n_out outputs tau = 1/n ... 1 with states x (n_out, n_x): (n_out, 9)."""
+        if self.L_values is not None:
+            return np.tile(self.L_values, (self.n_out, 1))
+        block = self.L_on_grid.size2_in(0)
+        tau = np.arange(1, self.n_out + 1) / self.n_out
+        p = np.tile(P_full, (block, 1))
+        out = []
+        for lo in range(0, self.n_out, block):
+            hi = min(lo + block, self.n_out)
+            t, xb = tau[lo:hi], x[lo:hi]
+            if hi - lo < block:                          # the last block, padded with its last point
+                t = np.concatenate([t, np.full(block - len(t), t[-1])])
+                xb = np.concatenate([xb, np.repeat(xb[-1:], block - len(xb), axis=0)])
+            out.append(call_into(self.L_on_grid, {"t": t, "x": xb, "p": p}, ["L"])["L"][:hi - lo])
+        return np.concatenate(out)
 
     def parameters(self, P, t_start, duration):
         """p_full = [P, t_a, delta, L values (zeros unless L is constant)]."""
@@ -130,7 +149,8 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
     grid = np.arange(1, n_out + 1) / n_out
     integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
     L = ca.Function("L", [tau, xs, p_full], [Lv], ["t", "x", "p"], ["L"])
-    built = BuiltStep(integ, L, values, n_out, None if values is not None else L.map(n_out))
+    # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
+    built = BuiltStep(integ, L, values, n_out, None if values is not None else L.map(min(n_out, _L_BLOCK)))
     cache[key] = built
     if len(cache) > _CACHED_STEPS:
         cache.popitem(last=False)

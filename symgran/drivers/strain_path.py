@@ -235,12 +235,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
                            extra_names) from exc
         T_out.append(grid)
         X_out.append(sol)
-        if built.L_values is None:
-            tau = np.arange(1, len(grid) + 1) / len(grid)
-            L_out.append(call_into(built.L_on_grid, {"t": tau, "x": sol, "p": np.tile(P_full, (len(grid), 1))},
-                                   ["L"])["L"])
-        else:                                            # a constant L: its values, not a map
-            L_out.append(np.tile(built.L_values, (len(grid), 1)))
+        L_out.append(built.L_values_on_grid(sol, P_full))
         S_out.append(np.full(len(grid), k))
         state = sol[-1]
         t_start = grid[-1]

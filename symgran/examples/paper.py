@@ -149,12 +149,14 @@ FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"),
            "fig5": (fig5, "curve"), "fig6": (fig6, "curve")}
 
 
-def run_figure(fig, out_dir, model_name="granular", plots=True):
+def run_figure(fig, out_dir, model_name="granular", plots=True, model: Model | None = None):
+    """Run one figure, write its CSV (and plot); ``model`` (else a new ``Model(model_name)``) may be
+    shared by several figures, so that its compiled code and built integrators are loaded once."""
     if fig not in FIGURES:
         raise ValueError(f"{fig}: not available; available: {', '.join(FIGURES)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    model = Model(model_name)
+    model = Model(model_name) if model is None else model
     fn, curve_name = FIGURES[fig]
     csv_path = out_dir / f"{fig}.csv"
     curves = fn(model)                      # a PathError carries the partial history to the caller

@@ -161,3 +161,15 @@ def test_calls_at_one_point_share_one_external_call_and_others_do_not(model):
         f = ca.Function("f", [x, L, p], [merged - alone] + [a - b for a, b in zip(ext.blocks(kind, args, shared),
                                                                                ext.blocks(kind, args))])
         assert all(np.max(np.abs(np.array(r))) == 0.0 for r in f(xv, Lv, pv)), kind
+
+
+def test_L_columns_on_the_grid_are_the_prescribed_and_coupled_L(model):
+    """L at each output, evaluated in blocks (the last one padded): Fig. 1's L(t) and Fig. 6's L12 = u'/H."""
+    tr = paper.fig1(model, a1_values=(0.02,))[0.02]                 # 2 x 1000 outputs: blocks of 256
+    J = 1 + 0.1 * (np.cos(np.pi * tr.t) - 1)
+    rate = -0.1 * np.pi * np.sin(np.pi * tr.t) / J / 3
+    for name in ("L11", "L22", "L33"):
+        np.testing.assert_allclose(tr.columns[name], rate, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(tr.columns["L12"], 0.0)
+    tr = paper.fig6(model, samples=700)["block"]
+    np.testing.assert_allclose(tr.columns["L12"], tr.columns["udot"] / 0.05, rtol=1e-13)
