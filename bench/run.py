@@ -159,11 +159,18 @@ def end_to_end(repeat, figures, process_figure="all"):
                 rows.append({"figure": fig, "plots": plots, "seconds": t})
             rows.append({"figure": "all", "plots": plots,
                          "seconds": sum(r["seconds"] for r in rows if r["plots"] == plots and r["figure"] != "all")})
+        # as on a user's machine, Python caches bytecode (this one sets PYTHONDONTWRITEBYTECODE, which
+        # recompiles every module in every process: about 0.1 s); the first run writes the cache
+        env_bytecode = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
         for plots in (False, True):
             cmd = [sys.executable, "-m", "symgran", "paper", process_figure, "--out", tmp] + ([] if plots else ["--no-plots"])
-            t = median_time(lambda: subprocess.run(cmd, check=True, capture_output=True), max(1, repeat // 2))
+
+            def process(cmd=cmd):
+                subprocess.run(cmd, check=True, capture_output=True, env=env_bytecode)
+            process()
+            t = median_time(process, repeat)
             rows.append({"figure": f"symgran paper {process_figure} (process)", "plots": plots, "seconds": t})
-        env = dict(os.environ, PYTHONPROFILEIMPORTTIME="1")
+        env = dict(env_bytecode, PYTHONPROFILEIMPORTTIME="1")
         out = subprocess.run([sys.executable, "-X", "importtime", "-c", "import symgran.cli; import symgran.examples.paper"],
                              capture_output=True, text=True, env=env).stderr
         cumulative = [int(line.split("|")[1]) for line in out.splitlines() if line.startswith("import time:")
@@ -264,7 +271,7 @@ def comparison(model, figures, repeat, hw_rtols):
                     for k, (t, Y, P) in res.items():
                         hw.write_csv(os.path.join(tmp, f"hw_{fig}_{k}.csv"), t, Y, P)
                     return counter.calls
-                t_hw = median_time(run_hw, max(1, repeat // 2))
+                t_hw = median_time(run_hw, repeat)
                 x, L = sample_inputs(model, 1)
                 t_call = median_time(lambda: hw.rates(x[0], L[0].reshape(3, 3), hw.TABLE4), repeat, 500)
                 row.update({"handwritten_seconds": t_hw, "handwritten_error": chosen["error"],

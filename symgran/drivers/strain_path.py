@@ -1,10 +1,11 @@
-"""Strain-rate-controlled paths: L(t) prescribed, integrated by CVODES on generated CasADi code.
+"""Strain-rate-controlled paths: L(t) prescribed, integrated by CVODES on the generated code.
 
 A path is a list of :class:`StrainStep`; each step prescribes all nine L
 components as functions of global time (constants, ramps, or any CasADi
 expression such as Fig. 1's L = (J'/J)/3 I).  Each step is a fresh CVODES
 integration, so jumps and kinks between steps restart it cleanly; the
-right-hand side is the generated CasADi graph, so no Python runs inside the
+right-hand side is the generated C (or the generated CasADi SX graph,
+``graph=``; ``step_ode``, ``compiled_ode``), so no Python runs inside the
 time loop.  The total dilatation J = det F and the shear gamma = ∫L12 dt are
 integrated alongside.  Output is on a grid that includes every step boundary.
 """
