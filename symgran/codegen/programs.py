@@ -11,6 +11,8 @@ argument may also be unbatched):
     stress(x, p)          -> T (..., 6)  [T11 T22 T33 T12 T13 T23]
     stress_jac(x, p)      -> T (..., 6), dT/dx (..., 6, 8)
     stress_jac_p(x, p)    -> T (..., 6), dT/dp (..., 6, n_p)
+    stress_rate(x, L, p)  -> Ṫ = (dT/dx) f (..., 6): the rate of T at fixed p (mixed control)
+    stress_rate_jac(x, L, p) -> Ṫ, d/dx (..., 6, 8), d/dL (..., 6, 9), d/dp (..., 6, n_p)
     energetics(x, L, p)   -> stress power T·D, energy rate ρΣ̇, dissipation D (..., 3)
     energetics_jac(x, L, p) -> energetics, d/dx (..., 3, 8), d/dL (..., 3, 9), d/dp (..., 3, n_p)
     energy(x, p)          -> ρΣ (...,)
@@ -20,6 +22,8 @@ argument may also be unbatched):
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import sympy as sp
 
 from ..symbolic.derive import DerivedModel
 from .program import Program, program_from, with_jacobians
@@ -37,6 +41,8 @@ class ProgramSet:
     stress: Program
     stress_jac: Program
     stress_jac_p: Program
+    stress_rate: Program
+    stress_rate_jac: Program
     energetics: Program
     energetics_jac: Program
     energy: Program
@@ -58,6 +64,10 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     stress = program_from({"T": ((6,), list(d.stress))})
     stress_jac = with_jacobians(stress, [("T", x, "jac_T_x")])
     stress_jac_p = with_jacobians(stress, [("T", params, "jac_T_p")])
+    rate = [sum(sp.diff(d.stress[i], xj) * d.rhs[j] for j, xj in enumerate(x)) for i in range(6)]
+    stress_rate = program_from({"Tdot": ((6,), rate)})
+    stress_rate_jac = with_jacobians(stress_rate, [("Tdot", x, "jac_x"), ("Tdot", L, "jac_L"),
+                                                   ("Tdot", params, "jac_p")])
     energetics = program_from({"energetics": ((3,), [d.stress_power, d.energy_rate, d.dissipation])})
     energetics_jac = with_jacobians(energetics, [("energetics", x, "jac_x"), ("energetics", L, "jac_L"),
                                                  ("energetics", params, "jac_p")])
@@ -65,4 +75,4 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     outputs = program_from({"outputs": ((len(d.spec.outputs),), [E(e) for _, e in d.spec.outputs])})
     laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
     return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, rhs_jac_p, stress, stress_jac, stress_jac_p,
-                      energetics, energetics_jac, energy, outputs, laws)
+                      stress_rate, stress_rate_jac, energetics, energetics_jac, energy, outputs, laws)

@@ -43,6 +43,9 @@ class Recorder:
     def stress_expr(self, x, p):
         return self._record("stress", (x, p))
 
+    def stress_rate_expr(self, x, L, p):
+        return self._record("stress_rate", (x, L, p))
+
     def energetics_expr(self, x, L, p):
         return self._record("energetics", (x, L, p))
 
@@ -59,33 +62,32 @@ class Recorder:
         return y
 
 
-def oracle(name, recorder: Recorder, t, x, p, ode):
-    """The DAE Function (inputs t, x, z, p, u; outputs ode, alg, quad, zero) of ``ode`` for CVODES."""
-    return _build(name, recorder, t, x, p, ode)
-
-
-def _build(name, recorder, t, x, p, ode):
+def oracle(name, recorder: Recorder, t, x, p, ode, z=None, alg=None):
+    """The DAE Function (inputs t, x, z, p, u; outputs ode, alg, quad, zero) for CVODES, or with
+    algebraic states ``z`` and equations ``alg`` for IDAS."""
     ext = recorder.externals
     placeholders = [y for _, _, y in recorder.calls]
     calls = [(kind, args) for kind, args, _ in recorder.calls]
     values = ext.values(calls)
     shared = ext.shared_blocks(calls)
+    z = ca.SX.sym("z", 0) if z is None else z
+    alg = ca.SX(0, 1) if alg is None else alg
 
     def evaluated(e):
         return ca.substitute([e], placeholders, values)[0] if placeholders else e
 
-    # one Jacobian of everything in v = (t, x, p), split into its t, x, p blocks at the end
-    v = ca.vertcat(t, x, p)
-    J = ca.jacobian(ode, v)
+    # one Jacobian of everything, e = (ode, alg) in v = (t, x, z, p), split into blocks at the end
+    e, v = ca.vertcat(ode, alg), ca.vertcat(t, x, z, p)
+    J = ca.jacobian(e, v)
     if placeholders:
-        A_all = ca.jacobian(ode, ca.vertcat(*placeholders))
+        A_all = ca.jacobian(e, ca.vertcat(*placeholders))
         start = 0
         for kind, args, y in recorder.calls:
             A = A_all[:, start:start + y.numel()]
             start += y.numel()
             if A.nnz() == 0:
                 continue
-            rows = sorted(set(A.sparsity().get_col()))      # the components of y_c that the ODE reads
+            rows = sorted(set(A.sparsity().get_col()))      # the components of y_c that the DAE reads
             dy = ca.SX(len(rows), v.numel())
             for a, block in zip(args, ext.blocks(kind, args, shared)):
                 da = ca.jacobian(a, v)
@@ -93,16 +95,18 @@ def _build(name, recorder, t, x, p, ode):
                     dy += ca.mtimes(block[rows, :], da)
             J += ca.mtimes(A[:, rows], dy)
     J = evaluated(J)
-    n_x = x.numel()
-    jac = {"t": J[:, 0], "x": J[:, 1:1 + n_x], "p": J[:, 1 + n_x:]}
-    z, u, empty = ca.SX.sym("z", 0), ca.SX.sym("u", 0), ca.SX(0, 1)
-    ins, outs = [t, x, z, p, u], [evaluated(ode), empty, empty, empty]
+    n_o, n_x, n_z = ode.numel(), x.numel(), z.numel()
+    cols = {"t": slice(0, 1), "x": slice(1, 1 + n_x), "z": slice(1 + n_x, 1 + n_x + n_z),
+            "p": slice(1 + n_x + n_z, v.numel())}
+    rows = {"ode": slice(0, n_o), "alg": slice(n_o, n_o + alg.numel())}
+    u, empty = ca.SX.sym("u", 0), ca.SX(0, 1)
+    ins, outs = [t, x, z, p, u], [evaluated(ode), evaluated(alg), empty, empty]
     in_names, out_names = ca.dyn_in(), ca.dyn_out()
     blocks, block_names = [], []
     for oname, o in zip(out_names, outs):
         for iname, i in zip(in_names, ins):
-            known = oname == "ode" and iname in jac
-            blocks.append(jac[iname] if known else ca.SX(o.numel(), i.numel()))
+            known = oname in rows and iname in cols
+            blocks.append(J[rows[oname], cols[iname]] if known else ca.SX(o.numel(), i.numel()))
             block_names.append(f"jac_{oname}_{iname}")
     nominal = [ca.SX.sym(f"out_{n}", ca.Sparsity(o.size1(), o.size2())) for n, o in zip(out_names, outs)]
     inner_name = f"{name}_compiled"

@@ -27,7 +27,9 @@ import numpy as np
 
 from ..runtime.model import Model
 from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
-from .strain_path import PathError, _partial, _post, _step_grid
+from .compiled_ode import Recorder, oracle
+from .step_ode import _on_sx_graph
+from .strain_path import PathError, _externals, _partial, _post, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
 
@@ -35,28 +37,34 @@ _BRANCH_NAMES = {1.0: "compaction", -1.0: "dilation", None: "smooth"}
 
 
 class _Step:
-    """One step's DAE on each branch, in normalised time t = t_a + tau * delta, tau in [0, 1]."""
+    """One step's DAE on each branch, in normalised time t = t_a + tau * delta, tau in [0, 1].
 
-    def __init__(self, cas, model, fd, step, targets, n_params, chunk, alpha, opts, name):
+    The DAE is written with placeholders for the model's functions (``compiled_ode.Recorder``),
+    then evaluated on the compiled externals (``externals``; its Jacobian assembled from the
+    generated blocks, among them d/dx of the stress rate (dT/dx) f) or on the SX graph (None).
+    """
+
+    def __init__(self, model, externals, fd, step, targets, n_params, chunk, alpha, opts, name):
         xs, us = ca.SX.sym("x", 10), ca.SX.sym("u", len(fd.names))
         ps, ts = ca.SX.sym("p", n_params), ca.SX.sym("t")
         ta, dl, tau = ca.SX.sym("t_a"), ca.SX.sym("delta"), ca.SX.sym("tau")
+        rec = Recorder(externals)
         Lp = ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)])
         E = ca.DM(fd.E.T)
-        Th = ca.mtimes(ca.DM(fd.weights), cas.stress_expr(xs[:8], ps))
-        dTh = ca.jacobian(Th, xs[:8])
+        W = ca.DM(fd.weights)
+        Th = ca.mtimes(W, rec.stress_expr(xs[:8], ps))
         target = ca.vertcat(*[tg(ts) for tg in targets])
         dtarget = ca.jacobian(target, ts)
         self.w = fd.trace_weights()
         self.volumetric = not np.allclose(self.w, 0.0)
         I3 = ca.DM(np.eye(3).reshape(9))
 
-        def F(L):
-            return ca.mtimes(dTh, cas.rhs_expr(xs[:8], L, ps)) - dtarget
+        def F(L):     # (dT_h/dx) f(x, L) - target_h'
+            return ca.mtimes(W, rec.stress_rate_expr(xs[:8], L, ps)) - dtarget
 
         L = Lp + ca.mtimes(E, us)
         c = -(L[0] + L[4] + L[8])
-        f = cas.rhs_expr(xs[:8], L, ps)
+        f = rec.rhs_expr(xs[:8], L, ps)
         ode = ca.vertcat(f, xs[8] * (L[0] + L[4] + L[8]), L[1])
         drift = alpha * (Th - target)
         self.L_fun = ca.Function("L", [ts, us], [L])
@@ -64,19 +72,29 @@ class _Step:
         self.target_fun = ca.Function("target", [ts], [target, dtarget])
         self.c_fun = ca.Function("c", [ts, us], [c])
         self.chunk = chunk
-        self._dae = {}
+        algs = {}
         branches = (1.0, -1.0) if self.volumetric else (None,)
         for sigma in branches:
             if sigma is None:
-                alg = F(L) + drift
+                algs[sigma] = F(L) + drift
             else:
                 L0 = L + c / 3 * I3                           # same D' and spin, D.I = 0
                 Ls = L0 - sigma / 3 * I3                      # same D' and spin, c = sigma (1/s)
                 F0 = F(L0)
-                alg = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
-            t_of_tau = ta + tau * dl
-            self._dae[sigma] = {"x": xs, "z": us, "p": ca.vertcat(ps, ta, dl), "t": tau,
-                                "ode": dl * ca.substitute(ode, ts, t_of_tau), "alg": ca.substitute(alg, ts, t_of_tau)}
+                algs[sigma] = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
+
+        def in_tau(e):
+            return ca.substitute([e], [ts], [ta + tau * dl])[0]
+        rec.calls = [(kind, tuple(in_tau(a) for a in args), y) for kind, args, y in rec.calls]
+        p_full = ca.vertcat(ps, ta, dl)
+        self._dae = {}
+        for sigma, alg in algs.items():
+            ode_tau, alg_tau = dl * in_tau(ode), in_tau(alg)
+            if externals is None:
+                self._dae[sigma] = {"x": xs, "z": us, "p": p_full, "t": tau,
+                                    "ode": _on_sx_graph(model, rec, ode_tau), "alg": _on_sx_graph(model, rec, alg_tau)}
+            else:
+                self._dae[sigma] = oracle(f"{name}_{_BRANCH_NAMES[sigma]}", rec, tau, xs, p_full, ode_tau, us, alg_tau)
         self._name, self._opts, self._built = name, opts, {}
 
     def integrator(self, sigma, n_out=1):
@@ -96,7 +114,7 @@ class _Step:
 
 def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
                    rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=200,
-                   t0=0.0, J0=1.0, gamma0=0.0):
+                   t0=0.0, J0=1.0, gamma0=0.0, graph="auto"):
     """Integrate steps whose L is prescribed except for the rates freed by the held quantities.
 
     ``held`` names stress components (``T11`` ... ``T23``) or ``p``; each frees
@@ -112,7 +130,8 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     1e-10 relative with rtol = 1e-12.  Each IDAS call covers ``chunk`` output
     points, at each of which the branch is checked; a call restarts IDAS, so
     a larger chunk is faster (Fig. 5: 0.47 s at 40, 0.28 s at 200) and a
-    branch switch discards at most one chunk of integration.
+    branch switch discards at most one chunk of integration.  ``graph`` is as
+    for :func:`run_strain_path`: what IDAS evaluates.
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
@@ -123,7 +142,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
         raise ValueError(f"targets given for {sorted(unknown)}, which are not held ({', '.join(fd.names)})")
     T0 = fd.weights @ np.asarray(model.numpy.stress(x0, P))
     target_fns = [targets.get(h, (lambda v: (lambda t: ca.SX(v)))(float(T0[k]))) for k, h in enumerate(fd.names)]
-    cas = model.casadi_graphs()
+    externals = _externals(model, graph)
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True}
     total = sum(s.duration for s in steps)
     run = _Run(model, P, fd, rtol, atol)
@@ -131,7 +150,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     state, u = run.X[-1][0], None
     t = float(t0)
     for k, step in enumerate(steps):
-        dae = _Step(cas, model, fd, step, target_fns, len(P), chunk, alpha, opts, f"mixed{k}")
+        dae = _Step(model, externals, fd, step, target_fns, len(P), chunk, alpha, opts, f"mixed{k}")
         grid = _step_grid(step, total, samples, t)
         state, u, t = run.step(k, step, dae, grid, state, u, t)
     return run.trajectory()

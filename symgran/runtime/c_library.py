@@ -5,7 +5,8 @@ the numpy module (cached by source text, ``codegen.compile``), checks that
 the library's source hash is the numpy module's (a stale C file is refused),
 and offers the numpy module's functions with the same batch-first
 signatures: ``rhs``, ``rate_parts``, ``inelastic_jac``, ``rhs_jac``,
-``rhs_jac_p``, ``stress``, ``stress_jac``, ``stress_jac_p``, ``energetics``, ``energetics_jac``,
+``rhs_jac_p``, ``stress``, ``stress_jac``, ``stress_jac_p``, ``stress_rate``, ``stress_rate_jac``,
+``energetics``, ``energetics_jac``,
 ``energy``, ``outputs``, each
 with an optional ``out=`` (the caller's output arrays, reused).  The
 loop over points runs in C; with ``threads > 1`` a large batch is split into
@@ -154,6 +155,7 @@ class CLibrary:
                     + f"\n#define SG_NP {self.n_p}\n#define SG_EXT(name) {m}_##name\n#define SG_RHS {m}_rhs\n"
                       f"#define SG_RHS_JAC {m}_rhs_jac\n#define SG_RHS_JAC_P {m}_rhs_jac_p\n"
                       f"#define SG_STRESS {m}_stress\n#define SG_STRESS_JAC_P {m}_stress_jac_p\n"
+                      f"#define SG_STRESS_RATE {m}_stress_rate\n#define SG_STRESS_RATE_JAC {m}_stress_rate_jac\n"
                       f"#define SG_ENERGETICS {m}_energetics\n#define SG_ENERGETICS_JAC {m}_energetics_jac\n"
                     + external_c.read_text())
             path = compile_source(text, f"{m}_extras", self._compiler)
@@ -249,6 +251,12 @@ class CLibrary:
 
     def stress_jac_p(self, x, p, out=None):
         return self._call("stress_jac_p", x, p, out=out)
+
+    def stress_rate(self, x, L, p, out=None):
+        return self._call("stress_rate", x, L, p, out=out)
+
+    def stress_rate_jac(self, x, L, p, out=None):
+        return self._call("stress_rate_jac", x, L, p, out=out)
 
     def energetics(self, x, L, p, out=None):
         return self._call("energetics", x, L, p, out=out)

@@ -3,7 +3,8 @@
  *
  * Not model code: the model enters through the generated kernels that the including
  * translation unit names with SG_RHS, SG_RHS_JAC, SG_RHS_JAC_P, SG_STRESS, SG_STRESS_JAC,
- * SG_STRESS_JAC_P, SG_ENERGETICS and SG_ENERGETICS_JAC, with SG_NP parameters and SG_EXT(name) the exported name
+ * SG_STRESS_JAC_P, SG_STRESS_RATE, SG_STRESS_RATE_JAC, SG_ENERGETICS and SG_ENERGETICS_JAC, with
+ * SG_NP parameters and SG_EXT(name) the exported name
  * (symgran.runtime.c_library concatenates generated/<model>_c.c, those defines and this file).
  *
  * Each function follows CasADi's external C API (casadi.external): name(arg, res, iw, w, mem),
@@ -21,6 +22,8 @@
  *   ext_stress_jac_p(x, p)        -> dT/dp[6xNP]
  *   ext_energetics(x, L, p)       -> e = [T.D, rho dSigma/dt, D][3]  (11)/(14)
  *   ext_energetics_jac(x, L, p)   -> de/dx[3x8], de/dL[3x9], de/dp[3xNP]
+ *   ext_stress_rate(x, L, p)      -> (dT/dx) f [6]               (mixed control's condition)
+ *   ext_stress_rate_jac(x, L, p)  -> its d/dx[6x8], d/dL[6x9], d/dp[6xNP]
  *   ext_parts(x, L, p)            -> f, T, e                    (a coupled step's three, at once)
  *   ext_parts_jac(x, L, p)        -> f_x, f_L, f_p, T_x, T_p, e_x, e_L, e_p
  */
@@ -31,6 +34,7 @@ static const sg_casadi_int sg_s_x[3] = {8, 1, 1}, sg_s_L[3] = {9, 1, 1}, sg_s_p[
 static const sg_casadi_int sg_s_f[3] = {8, 1, 1}, sg_s_fx[3] = {8, 8, 1}, sg_s_fL[3] = {8, 9, 1};
 static const sg_casadi_int sg_s_fp[3] = {8, SG_NP, 1};
 static const sg_casadi_int sg_s_T[3] = {6, 1, 1}, sg_s_Tx[3] = {6, 8, 1}, sg_s_Tp[3] = {6, SG_NP, 1};
+static const sg_casadi_int sg_s_TL[3] = {6, 9, 1};
 static const sg_casadi_int sg_s_e[3] = {3, 1, 1}, sg_s_ex[3] = {3, 8, 1}, sg_s_eL[3] = {3, 9, 1};
 static const sg_casadi_int sg_s_ep[3] = {3, SG_NP, 1};
 
@@ -192,3 +196,25 @@ int SG_EXT(ext_parts_jac)(const double **arg, double **res, sg_casadi_int *iw, d
 SG_EXTERNAL_API(ext_parts_jac, 3, 8, SG_LIST(sg_s_x, sg_s_L, sg_s_p),
                 SG_LIST(sg_s_fx, sg_s_fL, sg_s_fp, sg_s_Tx, sg_s_Tp, sg_s_ex, sg_s_eL, sg_s_ep),
                 SG_LIST("x", "L", "p"), SG_LIST("f_x", "f_L", "f_p", "T_x", "T_p", "e_x", "e_L", "e_p"))
+
+int SG_EXT(ext_stress_rate)(const double **arg, double **res, sg_casadi_int *iw, double *w, int mem)
+{
+    (void)iw; (void)w; (void)mem;
+    if (res[0]) SG_STRESS_RATE(1, arg[0], arg[1], arg[2], 0, res[0]);
+    return 0;
+}
+SG_EXTERNAL_API(ext_stress_rate, 3, 1, SG_LIST(sg_s_x, sg_s_L, sg_s_p), SG_LIST(sg_s_T),
+                SG_LIST("x", "L", "p"), SG_LIST("Tdot"))
+
+int SG_EXT(ext_stress_rate_jac)(const double **arg, double **res, sg_casadi_int *iw, double *w, int mem)
+{
+    double r[6], rx[48], rL[54], rp[6 * SG_NP];
+    (void)iw; (void)w; (void)mem;
+    SG_STRESS_RATE_JAC(1, arg[0], arg[1], arg[2], 0, r, rx, rL, rp);
+    if (res[0]) sg_to_column_major(rx, 6, 8, res[0]);
+    if (res[1]) sg_to_column_major(rL, 6, 9, res[1]);
+    if (res[2]) sg_to_column_major(rp, 6, SG_NP, res[2]);
+    return 0;
+}
+SG_EXTERNAL_API(ext_stress_rate_jac, 3, 3, SG_LIST(sg_s_x, sg_s_L, sg_s_p), SG_LIST(sg_s_Tx, sg_s_TL, sg_s_Tp),
+                SG_LIST("x", "L", "p"), SG_LIST("Tdot_x", "Tdot_L", "Tdot_p"))

@@ -2,7 +2,7 @@
 
 ``CasadiExternals(model)`` loads the externals of ``runtime/casadi_external.c``
 (compiled with the generated kernels by ``CLibrary``) and offers, for each model
-function g in {rhs, stress, energetics}:
+function g in {rhs, stress, stress_rate, energetics}:
 
 * ``values(calls)``: the SX outputs of the compiled g of each call [(kind, args)];
 * ``blocks(kind, args)``: dg/d(argument) at ``args`` for each argument, one
@@ -18,15 +18,18 @@ from __future__ import annotations
 
 __all__ = ["CasadiExternals", "ARGUMENTS", "SIZES"]
 
-ARGUMENTS = {"rhs": ("x", "L", "p"), "stress": ("x", "p"), "energetics": ("x", "L", "p")}
-SIZES = {"rhs": 8, "stress": 6, "energetics": 3}
+ARGUMENTS = {"rhs": ("x", "L", "p"), "stress": ("x", "p"), "stress_rate": ("x", "L", "p"),
+             "energetics": ("x", "L", "p")}
+SIZES = {"rhs": 8, "stress": 6, "stress_rate": 6, "energetics": 3}
 
 # (function, argument) -> (external, output index) of the generated kernel giving the block
 _BLOCKS = {("rhs", "x"): ("ext_rhs_jac", 0), ("rhs", "L"): ("ext_rhs_jac", 1), ("rhs", "p"): ("ext_rhs_jac_p", 0),
            ("stress", "x"): ("ext_stress_jac", 0), ("stress", "p"): ("ext_stress_jac_p", 0),
+           ("stress_rate", "x"): ("ext_stress_rate_jac", 0), ("stress_rate", "L"): ("ext_stress_rate_jac", 1),
+           ("stress_rate", "p"): ("ext_stress_rate_jac", 2),
            ("energetics", "x"): ("ext_energetics_jac", 0), ("energetics", "L"): ("ext_energetics_jac", 1),
            ("energetics", "p"): ("ext_energetics_jac", 2)}
-EXTERNALS = (("ext_rhs", "ext_stress", "ext_energetics", "ext_parts", "ext_parts_jac")
+EXTERNALS = (("ext_rhs", "ext_stress", "ext_stress_rate", "ext_energetics", "ext_parts", "ext_parts_jac")
              + tuple(dict.fromkeys(n for n, _ in _BLOCKS.values())))
 # ext_parts_jac's outputs, in order
 _PARTS_BLOCKS = (("rhs", "x"), ("rhs", "L"), ("rhs", "p"), ("stress", "x"), ("stress", "p"),
@@ -43,7 +46,7 @@ class CasadiExternals:
     @staticmethod
     def one_point(calls):
         """The (x, L, p) at which all of several calls [(kind, args)] sit, or None."""
-        if len(calls) < 2:
+        if len(calls) < 2 or any(kind not in _PARTS_VALUES for kind, _ in calls):
             return None
         xs = {str(args[0]) for _, args in calls}
         ps = {str(args[-1]) for _, args in calls}

@@ -141,7 +141,7 @@ class Model:
 
     # -- CasADi ---------------------------------------------------------------
     def casadi_graphs(self):
-        """rhs_expr, stress_expr, energetics_expr as calls of Functions built once per Model.
+        """rhs_expr, stress_expr, stress_rate_expr, energetics_expr as calls of Functions built once per Model.
 
         Calling a built SX Function on SX arguments inlines its graph in C++, so a
         driver that needs the rhs in every step does not rebuild it in Python.
@@ -150,8 +150,9 @@ class Model:
             import casadi as ca
             module = load_generated_module(self.name, "casadi", self.directory)
             x, L, p = ca.SX.sym("x", 8), ca.SX.sym("L", 9), ca.SX.sym("p", len(self.parameter_names))
-            self._casadi_graphs = _Graphs(ca.Function("rhs", [x, L, p], [module.rhs_expr(x, L, p)]),
-                                          ca.Function("stress", [x, p], [module.stress_expr(x, p)]),
+            f, T = module.rhs_expr(x, L, p), module.stress_expr(x, p)
+            self._casadi_graphs = _Graphs(ca.Function("rhs", [x, L, p], [f]), ca.Function("stress", [x, p], [T]),
+                                          ca.Function("stress_rate", [x, L, p], [ca.mtimes(ca.jacobian(T, x), f)]),
                                           ca.Function("energetics", [x, L, p], [module.energetics_expr(x, L, p)]))
         return self._casadi_graphs
 
@@ -217,14 +218,18 @@ class Model:
 class _Graphs:
     """The generated ``*_expr`` builders' interface, backed by built Functions."""
 
-    def __init__(self, rhs, stress, energetics):
-        self._rhs, self._stress, self._energetics = rhs, stress, energetics
+    def __init__(self, rhs, stress, stress_rate, energetics):
+        self._rhs, self._stress, self._stress_rate, self._energetics = rhs, stress, stress_rate, energetics
 
     def rhs_expr(self, x, L, p):
         return self._rhs(x, L, p)
 
     def stress_expr(self, x, p):
         return self._stress(x, p)
+
+    def stress_rate_expr(self, x, L, p):
+        """(dT/dx) f: CasADi AD of the stress graph times the rhs graph."""
+        return self._stress_rate(x, L, p)
 
     def energetics_expr(self, x, L, p):
         return self._energetics(x, L, p)

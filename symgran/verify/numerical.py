@@ -212,6 +212,14 @@ def check_backends(numpy_module, casadi_functions, P, n=200, seed=3) -> CheckRes
 
 
 
+# Entrywise C-vs-numpy tolerance over the sampled domain, by function (default 1e-9).  The stress
+# rate (dT/dx) f sums products of dT/dx and f, and its Jacobian holds second derivatives of T: at
+# the far states of the domain (B_e entries of 250, rates of 1e10) their terms cancel so much that
+# numpy and C, each, are within 4e-6 of the same expression evaluated in 80-bit long double (up
+# to 4e-6 apart); near Table 5 they agree to 1e-11 (tests/runtime/test_c_library.py).
+C_AGREEMENT = {"stress_rate": 1e-5, "stress_rate_jac": 1e-5}
+
+
 def entry_scale(block, value, P, shape):
     """Each entry's scale over the samples (n, entries): its largest finite magnitude.
 
@@ -261,10 +269,12 @@ def check_c_library(numpy_module, c_library, P, n=2000, seed=4) -> CheckResult:
                 u, v = np.where(fin, u, 0.0), np.where(fin, v, 0.0)
                 value = (a[0] if isinstance(a, tuple) else a).reshape(n, -1)
                 err = np.abs(u - v) / entry_scale(u, value, P, numpy_module.C_SIGNATURES[fn][1][k])
+                err /= C_AGREEMENT.get(fn, 1e-9)       # in units of the function's tolerance
                 if err.size and err.max() > worst:
                     i, j = np.unravel_index(np.argmax(err), err.shape)
                     worst, where = float(err[i, j]), f"{fn} output {k}, entry {j}, at x={X[i].tolist()}"
-    status = PASS if worst <= 1e-9 else FAIL
+    status = PASS if worst <= 1.0 else FAIL
     return CheckResult(name, "numerical", status, worst, "" if status == PASS else where,
-                       f"{n} samples, every C function; entrywise tolerance 1e-9 of the entry's scale",
+                       f"{n} samples, every C function; entrywise, within 1e-9 of the entry's scale (1e-5 "
+                       f"for the stress rate and its Jacobian); the value is the worst ratio to that tolerance",
                        time.perf_counter() - t0)

@@ -173,3 +173,86 @@ def test_L_columns_on_the_grid_are_the_prescribed_and_coupled_L(model):
     np.testing.assert_array_equal(tr.columns["L12"], 0.0)
     tr = paper.fig6(model, samples=700)["block"]
     np.testing.assert_allclose(tr.columns["L12"], tr.columns["udot"] / 0.05, rtol=1e-13)
+
+
+# -- mixed control: IDAS's DAE, with the stress rate (dT/dx) f ------------------------------------
+
+def _mixed_step(model, externals, held, step, alpha=10.0):
+    from symgran.drivers.mixed import _Step
+    from symgran.drivers.rates import FreeDirections
+    fd = FreeDirections.for_held(held, model.stress_names)
+    targets = [lambda t, v=v: ca.SX(v) + 10.0 * t for v in range(len(fd.names))]   # ramped, so d/dt counts
+    return _Step(model, externals, fd, step, targets, len(model.parameter_names), 200, alpha, {}, "m")
+
+
+def _dae_jacobians(dae):
+    """(ode, alg, and their d/dtau, d/dx, d/dz, d/dp) of one branch's DAE, SX dict or compiled oracle."""
+    outs = ["ode", "alg"] + [f"jac:{o}:{i}" for o in ("ode", "alg") for i in ("t", "x", "z", "p")]
+    if isinstance(dae, dict):
+        f = ca.Function("ref", [dae["t"], dae["x"], dae["z"], dae["p"]],
+                        [dae["ode"], dae["alg"]] + [ca.jacobian(dae[o], dae[i]) for o in ("ode", "alg")
+                                                    for i in ("t", "x", "z", "p")])
+        return lambda t, x, z, p: f(t, x, z, p)
+    J = dae.factory("J", ca.dyn_in(), outs)
+    return lambda t, x, z, p: J(t, x, z, p, ca.DM(0, 1))
+
+
+@pytest.mark.parametrize("held", [("T11", "T22", "T33"), ("T22",), ("p",)])
+def test_the_mixed_dae_jacobian_is_casadi_ad_of_the_sx_dae(model, P, held):
+    """Every block of both branches (or the smooth one): d(ode, alg)/d(tau, x, z, p)."""
+    step = StrainStep(1.0, ramp([0, 1e-3, 0, 0, 0, 0, 0, 0, 0], [0, -1e-3, 0, 0, 0, 0, 0, 0, 0], 0.0, 1.0))
+    ref, got = _mixed_step(model, None, held, step), _mixed_step(model, model.casadi_externals(), held, step)
+    X, T = _points(None, n=3)
+    rng = np.random.default_rng(4)
+    p_full = np.concatenate([P, [0.3, 2.0]])
+    for sigma in ref._dae:
+        a, b = _dae_jacobians(got._dae[sigma]), _dae_jacobians(ref._dae[sigma])
+        for x, t in zip(X, T):
+            z = rng.uniform(-1e-3, 1e-3, len(held))
+            for k, (u, v) in enumerate(zip(a(t, x, z, p_full), b(t, x, z, p_full))):
+                assert _relative(u, v) < 1e-8, (held, sigma, k)
+
+
+def test_a_wrong_stress_rate_block_is_caught(model, P, monkeypatch):
+    ext = model.casadi_externals()
+    right = ext.blocks
+
+    def wrong(kind, args, shared=None):
+        blocks = right(kind, args, shared)
+        return [b * 1.01 if (kind, k) == ("stress_rate", 0) else b for k, b in enumerate(blocks)]
+
+    monkeypatch.setattr(ext, "blocks", wrong)
+    step = StrainStep(1.0, constant([0, 1e-3, 0, 0, 0, 0, 0, 0, 0]))
+    # without the drift term, whose dT/dx would hide a wrong d(Tdot)/dx
+    ref, got = _mixed_step(model, None, ("T22",), step, 0.0), _mixed_step(model, ext, ("T22",), step, 0.0)
+    x, z, p_full = _points(None)[0][0], np.array([1e-4]), np.concatenate([P, [0.0, 1.0]])
+    alg_x, sigma = 7, 1.0                                # jac:alg:x, the compaction branch
+    assert _relative(_dae_jacobians(got._dae[sigma])(0.5, x, z, p_full)[alg_x],
+                     _dae_jacobians(ref._dae[sigma])(0.5, x, z, p_full)[alg_x]) > 1e-3
+
+
+def test_stress_rate_is_casadi_ad_of_the_stress_times_the_rhs(model, P):
+    """The generated (dT/dx) f and its Jacobians against CasADi AD of the SX graphs."""
+    g = model.casadi_graphs()
+    x, L, p = ca.SX.sym("x", 8), ca.SX.sym("L", 9), ca.SX.sym("p", len(P))
+    r = g.stress_rate_expr(x, L, p)
+    ref = ca.Function("r", [x, L, p], [r, ca.jacobian(r, x), ca.jacobian(r, L), ca.jacobian(r, p)])
+    X, _ = _points(None, n=4)
+    rng = np.random.default_rng(6)
+    for xv in X[:, :8]:
+        Lv = rng.uniform(-1, 1, 9)
+        got = model.numpy.stress_rate_jac(xv, Lv, P)
+        np.testing.assert_allclose(model.numpy.stress_rate(xv, Lv, P), got[0], rtol=1e-12)
+        for k, (u, v) in enumerate(zip(got, ref(xv, Lv, P))):
+            v = np.array(v).reshape(u.shape)
+            floor = np.max(np.abs(got[0])) / np.where(P != 0, np.abs(P), 1.0) if k == 3 else 0.0
+            scale = np.maximum(np.max(np.abs(v), axis=0), floor) + 1e-300
+            assert np.max(np.abs(u - v) / scale) < 1e-8, k
+
+
+def test_fig5_on_the_compiled_dae_agrees_with_the_sx_dae(model):
+    a = paper.fig5(model, graph="sx")["ramp"]
+    b = paper.fig5(model, graph="compiled")["ramp"]
+    assert a.t.shape == b.t.shape
+    err = np.max(np.abs(_columns(b) - _columns(a)), axis=0) / np.max(np.abs(_columns(a)), axis=0)
+    assert np.all(err < 1e-8), err        # rtol 1e-12 on both

@@ -8,7 +8,7 @@ from symgran.codegen.compile import CompileError
 from symgran.codegen.generate import default_generated_dir
 from symgran.runtime import Model
 from symgran.runtime.c_library import CLibrary
-from symgran.verify.numerical import entry_scale
+from symgran.verify.numerical import C_AGREEMENT, entry_scale
 from tests.conftest import random_states, table5_state
 
 
@@ -29,12 +29,14 @@ def _inputs(seed=3, n=400):
     return X, L
 
 
-def max_deviation(lib, numpy_module, P, X, L):
+def max_deviation(lib, numpy_module, P, X, L, only=None, skip=()):
     """Largest |C - numpy| / the entry's scale (``verify.numerical.entry_scale``: its largest |numpy| over
     the points), entry by entry, over every exported function and block; inf where C and numpy disagree on
     which entries are non-finite."""
     worst = 0.0
     for name, (args, shapes) in numpy_module.C_SIGNATURES.items():
+        if name in skip or (only is not None and name not in only):
+            continue
         call = (X, L, P) if "L" in args else (X, P)
         a, b = getattr(numpy_module, name)(*call), getattr(lib, name)(*call)
         for k, (u, v) in enumerate(zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,))):
@@ -66,7 +68,9 @@ def test_c_agrees_with_numpy_on_every_function_and_kink(name):
     m = Model(name)
     lib, P = m.c_library(), m.parameters()
     assert max_deviation(lib, m.numpy, P, *_near_table5()) < 1e-11
-    assert max_deviation(lib, m.numpy, P, *_inputs()) < 1e-9
+    loose = tuple(C_AGREEMENT)          # the stress rate and its Jacobian: cancellation (verify.numerical)
+    assert max_deviation(lib, m.numpy, P, *_inputs(), skip=loose) < 1e-9
+    assert max_deviation(lib, m.numpy, P, *_inputs(), only=loose) < min(C_AGREEMENT.values())
 
 
 def _copy_generated(tmp_path, edit=None):

@@ -135,7 +135,7 @@ def test_hand_edited_wrong_derivative_fails_the_jacobian_check(tmp_path):
 
 def test_the_c_check_passes_and_catches_a_hand_edited_c_file(tmp_path, granular_results, monkeypatch):
     r = granular_results["numpy and generated C agree"]
-    assert r.status == PASS and r.worst < 1e-9
+    assert r.status == PASS and r.worst < 1.0        # the worst ratio to each function's tolerance
     monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "generated"
     shutil.copytree(default_generated_dir(), out)
