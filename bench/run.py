@@ -242,11 +242,10 @@ def comparison(model, figures, repeat, hw_rtols):
 
             def run_symgran(sym_rtol=sym_rtol, graph="auto"):
                 _forget_built_steps(model)
-                kw = {} if fig == "fig5" else {"graph": graph}     # fig. 5 runs on IDAS (SX graph)
-                curves = getattr(paper, fig)(model, rtol=sym_rtol, **kw)
+                curves = getattr(paper, fig)(model, rtol=sym_rtol, graph=graph)
                 paper._write_trajectories(os.path.join(tmp, f"{fig}.csv"), curves, "curve")
             t_sym = median_time(run_symgran, repeat)
-            t_sym_sx = t_sym if fig == "fig5" else median_time(lambda: run_symgran(graph="sx"), repeat)
+            t_sym_sx = median_time(lambda: run_symgran(graph="sx"), repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
                 counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
@@ -330,7 +329,7 @@ def print_table(results):
     for r in results["end_to_end"]:
         print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
-    print("   (symgran s: CVODES on the compiled graph, as by default; SX s: the same on the SX graph)")
+    print("   (symgran s: CVODES/IDAS on the compiled graph, as by default; SX s: the same on the SX graph)")
     print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} {'error':>9s} "
           f"{'rtol':>7s} {'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
     for r in results["comparison"]:
