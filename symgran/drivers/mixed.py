@@ -29,7 +29,7 @@ from ..runtime.model import Model
 from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
 from .compiled_ode import Recorder, oracle
 from .step_ode import _on_sx_graph
-from .strain_path import PathError, _externals, _partial, _post, _step_grid
+from .strain_path import PathError, _externals, _partial, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
 

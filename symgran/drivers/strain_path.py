@@ -11,7 +11,6 @@ integrated alongside.  Output is on a grid that includes every step boundary.
 """
 from __future__ import annotations
 
-import csv
 import os
 from dataclasses import dataclass, field
 import numpy as np

@@ -96,7 +96,7 @@ def test_a_wrong_block_is_caught(model, P, monkeypatch, case, broken, output):
 
 def test_model_calls_of_model_outputs_are_refused(model):
     rec = Recorder(model.casadi_externals())
-    x, L, p = ca.SX.sym("x", 8), ca.SX.sym("L", 9), ca.SX.sym("p", len(model.parameter_names))
+    x, p = ca.SX.sym("x", 8), ca.SX.sym("p", len(model.parameter_names))
     T = rec.stress_expr(x, p)
     with pytest.raises(ValueError, match="argument L depends on another model function's output"):
         rec.rhs_expr(x, ca.vertcat(T, T[:3]), p)
