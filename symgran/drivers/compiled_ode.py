@@ -27,7 +27,7 @@ import casadi as ca
 
 from ..runtime.casadi_externals import ARGUMENTS, SIZES
 
-__all__ = ["Recorder", "oracle"]
+__all__ = ["Recorder", "oracle", "on_sx_graph"]
 
 
 class Recorder:
@@ -49,6 +49,14 @@ class Recorder:
     def energetics_expr(self, x, L, p):
         return self._record("energetics", (x, L, p))
 
+    def substitute(self, old, new):
+        """Replace ``old`` by ``new`` in the recorded arguments (e.g. t by t_a + tau delta); returns a
+        function that does the same to the caller's expressions."""
+        def sub(e):
+            return ca.substitute([e], [old], [new])[0]
+        self.calls = [(kind, tuple(sub(a) for a in args), y) for kind, args, y in self.calls]
+        return sub
+
     def _record(self, kind, args):
         if self.calls:
             earlier = ca.vertcat(*[y for _, _, y in self.calls])
@@ -60,6 +68,16 @@ class Recorder:
         y = ca.SX.sym(f"{kind}{len(self.calls)}", SIZES[kind])
         self.calls.append((kind, tuple(ca.SX(a) for a in args), y))
         return y
+
+
+def on_sx_graph(model, recorder, ode):
+    """``ode`` with each placeholder replaced by the model's SX graph of its function (the SX
+    counterpart of ``oracle``: CasADi AD throughout)."""
+    if not recorder.calls:
+        return ode
+    g = model.casadi_graphs()
+    values = [getattr(g, f"{kind}_expr")(*args) for kind, args, _ in recorder.calls]
+    return ca.substitute([ode], [y for _, _, y in recorder.calls], values)[0]
 
 
 def oracle(name, recorder: Recorder, t, x, p, ode, z=None, alg=None):

@@ -27,8 +27,7 @@ import numpy as np
 
 from ..runtime.model import Model
 from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
-from .compiled_ode import Recorder, oracle
-from .step_ode import _on_sx_graph
+from .compiled_ode import Recorder, on_sx_graph, oracle
 from .strain_path import PathError, _externals, _partial, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
@@ -83,16 +82,14 @@ class _Step:
                 F0 = F(L0)
                 algs[sigma] = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
 
-        def in_tau(e):
-            return ca.substitute([e], [ts], [ta + tau * dl])[0]
-        rec.calls = [(kind, tuple(in_tau(a) for a in args), y) for kind, args, y in rec.calls]
+        in_tau = rec.substitute(ts, ta + tau * dl)
         p_full = ca.vertcat(ps, ta, dl)
         self._dae = {}
         for sigma, alg in algs.items():
             ode_tau, alg_tau = dl * in_tau(ode), in_tau(alg)
             if externals is None:
                 self._dae[sigma] = {"x": xs, "z": us, "p": p_full, "t": tau,
-                                    "ode": _on_sx_graph(model, rec, ode_tau), "alg": _on_sx_graph(model, rec, alg_tau)}
+                                    "ode": on_sx_graph(model, rec, ode_tau), "alg": on_sx_graph(model, rec, alg_tau)}
             else:
                 self._dae[sigma] = oracle(f"{name}_{_BRANCH_NAMES[sigma]}", rec, tau, xs, p_full, ode_tau, us, alg_tau)
         self._name, self._opts, self._built = name, opts, {}

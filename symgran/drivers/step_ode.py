@@ -22,12 +22,11 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.casadi_calls import call_into
-from .compiled_ode import Recorder, oracle
+from .compiled_ode import Recorder, on_sx_graph, oracle
 from .coupling import L_INDEX
 
-__all__ = ["BuiltStep", "build_step", "step_dae", "EXTRA_PARAMETERS"]
+__all__ = ["BuiltStep", "build_step", "step_dae"]
 
-EXTRA_PARAMETERS = 11          # t_a, delta, and the 9 values of a constant L
 _CACHED_STEPS = 64
 _L_BLOCK = 256                 # outputs per call of the mapped L
 
@@ -103,22 +102,13 @@ def _rates(recorder, step, coupling, stress_names, t, xs, ps, depends, L_const):
     return ode, Lv, values
 
 
-def _on_sx_graph(model, recorder, ode):
-    """``ode`` with each placeholder replaced by the model's SX graph of its function."""
-    if not recorder.calls:
-        return ode
-    g = model.casadi_graphs()
-    values = [getattr(g, f"{kind}_expr")(*args) for kind, args, _ in recorder.calls]
-    return ca.substitute([ode], [y for _, _, y in recorder.calls], values)[0]
-
-
 def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
     """One step's ODE in real time t, for tests and for callers with their own integrator: a dae
     dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x)."""
     rec = Recorder(externals)
     ode, Lv, _ = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, None, None)
     if externals is None:
-        return {"x": xs, "p": ps, "t": ts, "ode": _on_sx_graph(model, rec, ode)}, Lv
+        return {"x": xs, "p": ps, "t": ts, "ode": on_sx_graph(model, rec, ode)}, Lv
     return oracle(name, rec, ts, xs, ps, ode), Lv
 
 
@@ -137,13 +127,11 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
         built = cache[key]
         return built if values is None else BuiltStep(built.integrator, built.L, values, n_out, built.L_on_grid)
 
-    def in_tau(e):
-        return ca.substitute([e], [ts], [ta + tau * dl])[0]
+    in_tau = rec.substitute(ts, ta + tau * dl)
     ode, Lv = dl * in_tau(ode), in_tau(Lv)
-    rec.calls = [(kind, tuple(in_tau(a) for a in args), y) for kind, args, y in rec.calls]
     p_full = ca.vertcat(ps, ta, dl, L_const)
     if externals is None:
-        dae = {"x": xs, "p": p_full, "t": tau, "ode": _on_sx_graph(model, rec, ode)}
+        dae = {"x": xs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode)}
     else:
         dae = oracle("step_ode", rec, tau, xs, p_full, ode)
     grid = np.arange(1, n_out + 1) / n_out
