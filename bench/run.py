@@ -33,6 +33,7 @@ from symgran import Model  # noqa: E402
 from symgran.codegen.compile import CompileError, compile_functions  # noqa: E402
 from symgran.examples import paper  # noqa: E402
 from symgran.integrate.material_point import material_point_update  # noqa: E402
+from symgran.runtime.forked import available_cores  # noqa: E402
 
 ACCURACY = 1e-6          # required relative accuracy in p, T12, phi_s at equal accuracy
 REFERENCE_RTOL = 1e-11
@@ -163,13 +164,17 @@ def end_to_end(repeat, figures, process_figure="all"):
         # recompiles every module in every process: about 0.1 s); the first run writes the cache
         env_bytecode = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
         for plots in (False, True):
-            cmd = [sys.executable, "-m", "symgran", "paper", process_figure, "--out", tmp] + ([] if plots else ["--no-plots"])
+            for jobs in (None, 1):        # the default (the cores available) and one process
+                cmd = ([sys.executable, "-m", "symgran", "paper", process_figure, "--out", tmp]
+                       + ([] if plots else ["--no-plots"]) + ([] if jobs is None else ["--jobs", str(jobs)]))
 
-            def process(cmd=cmd):
-                subprocess.run(cmd, check=True, capture_output=True, env=env_bytecode)
-            process()
-            t = median_time(process, repeat)
-            rows.append({"figure": f"symgran paper {process_figure} (process)", "plots": plots, "seconds": t})
+                def process(cmd=cmd):
+                    subprocess.run(cmd, check=True, capture_output=True, env=env_bytecode)
+                process()
+                t = median_time(process, repeat)
+                rows.append({"figure": f"symgran paper {process_figure} (process)", "plots": plots,
+                             "jobs": min(jobs or available_cores(), len(paper.FIGURES) if process_figure == "all" else 1),
+                             "seconds": t})
         env = dict(env_bytecode, PYTHONPROFILEIMPORTTIME="1")
         out = subprocess.run([sys.executable, "-X", "importtime", "-c", "import symgran.cli; import symgran.examples.paper"],
                              capture_output=True, text=True, env=env).stderr
@@ -327,7 +332,8 @@ def print_table(results):
               f"  (converged {r['converged_fraction']:.3f})")
     print("\n4. end to end [s]")
     for r in results["end_to_end"]:
-        print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}")
+        jobs = f"{r['jobs']} process{'es' if r['jobs'] > 1 else ''}" if "jobs" in r else ""
+        print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}  {jobs}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
     print("   (symgran s: CVODES/IDAS on the compiled graph, as by default; SX s: the same on the SX graph)")
     print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} {'error':>9s} "

@@ -73,32 +73,62 @@ def _verify(args) -> int:
 
 
 def _paper(args) -> int:
-    from .drivers import PathError
-    from .examples.paper import FIGURES, run_figure
+    from .examples.paper import FIGURE_SECONDS, FIGURES, load_shared
     from .runtime import Model
+    from .runtime.forked import WorkerError, available_cores, run_shared
+    if args.figure != "all" and args.figure not in FIGURES:
+        print(f"symgran paper: error: {args.figure}: not available; available: {', '.join(FIGURES)}", file=sys.stderr)
+        return 2
+    if args.jobs is not None and args.jobs < 1:
+        print(f"symgran paper: error: --jobs {args.jobs}: must be >= 1", file=sys.stderr)
+        return 2
     figs = list(FIGURES) if args.figure == "all" else [args.figure]
-    model = None
-    for fig in figs:
-        try:
-            model = Model(args.model) if model is None else model      # one for all figures
-            _, written = run_figure(fig, args.out, args.model, plots=not args.no_plots, model=model)
-        except ValueError as exc:
-            print(f"symgran paper: error: {exc}", file=sys.stderr)
-            return 2
-        except PathError as exc:
-            return _report_failure("paper", fig, exc, Path(args.out) / f"{fig}.csv")
-        for path in written:
-            print(f"wrote {path}")
-    return 0
+    plots = not args.no_plots
+    try:
+        model = Model(args.model)           # one for all figures, loaded before the workers fork
+    except ValueError as exc:
+        print(f"symgran paper: error: {exc}", file=sys.stderr)
+        return 2
+    load_shared(model)
+    cost = {f: s + (p if plots else 0.0) for f, (s, p) in FIGURE_SECONDS.items()}
+    try:
+        reports = run_shared(figs, lambda fig: _paper_figure(fig, args.out, model, plots), 
+                             args.jobs or available_cores(), cost)
+    except WorkerError as exc:
+        reports = exc.results
+        print(f"symgran paper: {exc}", file=sys.stderr)
+    for report in reports:
+        if report is not None:
+            print("\n".join(report["out"]), end="\n" if report["out"] else "")
+            print("\n".join(report["err"]), end="\n" if report["err"] else "", file=sys.stderr)
+    return max(1 if r is None else r["code"] for r in reports)
 
 
-def _report_failure(command, what, exc, csv_path) -> int:
-    """A failed run: say when and in which state, write the history computed so far; exit code 1."""
-    print(f"symgran {command}: {what} failed: {exc}", file=sys.stderr)
+def _paper_figure(fig, out, model, plots) -> dict:
+    """Run one figure: its exit code (0 written, 1 failed, history kept) and the lines to print."""
+    from .drivers import PathError
+    from .examples.paper import run_figure
+    try:
+        _, written = run_figure(fig, out, plots=plots, model=model)
+    except PathError as exc:
+        return {"code": 1, "out": [], "err": _failure_lines("paper", fig, exc, Path(out) / f"{fig}.csv")}
+    return {"code": 0, "out": [f"wrote {path}" for path in written], "err": []}
+
+
+def _failure_lines(command, what, exc, csv_path) -> list[str]:
+    """A failed run: say when and in which state, write the history computed so far."""
+    lines = [f"symgran {command}: {what} failed: {exc}"]
     if exc.partial is not None:
         csv_path.parent.mkdir(parents=True, exist_ok=True)
         exc.partial.write_csv(csv_path)
-        print(f"wrote the history computed so far to {csv_path}", file=sys.stderr)
+        lines.append(f"wrote the history computed so far to {csv_path}")
+    return lines
+
+
+def _report_failure(command, what, exc, csv_path) -> int:
+    """``_failure_lines`` on stderr; exit code 1."""
+    for line in _failure_lines(command, what, exc, csv_path):
+        print(line, file=sys.stderr)
     return 1
 
 
@@ -179,6 +209,9 @@ def main(argv=None) -> int:
     pp.add_argument("--out", default="out", help="output folder (default: out)")
     pp.add_argument("--model", default="granular")
     pp.add_argument("--no-plots", action="store_true")
+    pp.add_argument("--jobs", type=int, default=None,
+                    help="processes that share the figures (default: the cores available; forked on Linux only, "
+                    "elsewhere one)")
     pp.set_defaults(func=_paper)
     r = sub.add_parser("run", help="run a load path written in TOML (README: Load paths): CSV and PNG")
     r.add_argument("path", help="the TOML file")

@@ -21,7 +21,8 @@ from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
 from ..runtime.model import Model
 
-__all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "FIGURES", "run_figure"]
+__all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "FIGURES", "FIGURE_SECONDS", "load_shared",
+           "run_figure"]
 
 GAMMA_DOT0 = TABLE5["gamma_dot0"]
 
@@ -147,6 +148,18 @@ def _plot(fig, curves, png, G_s):
 
 FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"), "fig4": (fig4, "curve"),
            "fig5": (fig5, "curve"), "fig6": (fig6, "curve")}
+
+# Seconds per figure in one process, (without plots, added by the plot), as bench/run.py measured them:
+# the weights by which `symgran paper all` shares the figures between processes.
+FIGURE_SECONDS = {"fig1": (0.06, 0.38), "fig2": (0.006, 0.28), "fig3": (0.03, 0.33), "fig4": (0.04, 0.29),
+                  "fig5": (0.2, 0.3), "fig6": (0.26, 0.43)}
+
+
+def load_shared(model: Model):
+    """Load what every figure uses once (the compiled kernels and their CasADi externals, when there
+    is a compiler): before forking workers, so that each inherits them."""
+    from ..drivers.strain_path import _externals
+    _externals(model, "auto")
 
 
 def run_figure(fig, out_dir, model_name="granular", plots=True, model: Model | None = None):

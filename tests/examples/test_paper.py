@@ -225,6 +225,19 @@ def test_cli_writes_csv_and_png(tmp_path):
     assert r.returncode == 2 and "fig7: not available; available: fig1, fig2, fig3, fig4, fig5, fig6" in r.stderr
 
 
+def test_cli_all_in_two_processes_writes_the_same_bytes_as_in_one(tmp_path):
+    outputs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"jobs{jobs}"
+        r = subprocess.run([sys.executable, "-m", "symgran", "paper", "all", "--no-plots", "--jobs", str(jobs),
+                            "--out", str(out)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.splitlines() == [f"wrote {out / f'fig{k}.csv'}" for k in range(1, 7)]
+        outputs[jobs] = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(outputs[1]) == [f"fig{k}.csv" for k in range(1, 7)]
+    assert outputs[1] == outputs[2]
+
+
 def test_fig6_csv_adds_the_block_columns(tmp_path, f6):
     path = tmp_path / "fig6.csv"
     f6.write_csv(path, curve="block")
