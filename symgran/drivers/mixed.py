@@ -28,6 +28,7 @@ import numpy as np
 from ..runtime.model import Model
 from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
 from .compiled_ode import Recorder, on_sx_graph, oracle
+from .step_ode import remember
 from .strain_path import PathError, _externals, _partial, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
@@ -36,26 +37,34 @@ _BRANCH_NAMES = {1.0: "compaction", -1.0: "dilation", None: "smooth"}
 
 
 class _Step:
-    """One step's DAE on each branch, in normalised time t = t_a + tau * delta, tau in [0, 1].
+    """One step's DAE structure on each branch, in normalised time t = t_a + tau * delta, tau in [0, 1].
 
     The DAE is written with placeholders for the model's functions (``compiled_ode.Recorder``),
     then evaluated on the compiled externals (``externals``; its Jacobian assembled from the
     generated blocks, among them d/dx of the stress rate (dT/dx) f) or on the SX graph (None).
+    A constant L and constant targets are parameters (p_full = [P, t_a, delta, L (9), targets]),
+    so that steps of one structure -- the constant rates of Fig. 5, the same path run again with
+    other parameters -- share one ``_Step`` from the Model's ``built_steps``; a branch's DAE and
+    its integrators are built when the run first needs them.
     """
 
-    def __init__(self, model, externals, fd, step, targets, n_params, chunk, alpha, opts, name):
+    def __init__(self, model, externals, fd, step, targets, n_params, chunk, alpha, opts):
         xs, us = ca.SX.sym("x", 10), ca.SX.sym("u", len(fd.names))
         ps, ts = ca.SX.sym("p", n_params), ca.SX.sym("t")
-        ta, dl, tau = ca.SX.sym("t_a"), ca.SX.sym("delta"), ca.SX.sym("tau")
+        Lc, tc = ca.SX.sym("L_const", 9), ca.SX.sym("target_const", len(fd.names))
         rec = Recorder(externals)
         Lp = ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)])
+        target = ca.vertcat(*[tg(ts) for tg in targets])
+        self.L_values = _constant_values(Lp, 9)
+        self.target_values = _constant_values(target, len(fd.names))
+        Lp = Lc if self.L_values is not None else Lp
+        target = tc if self.target_values is not None else target
         E = ca.DM(fd.E.T)
         W = ca.DM(fd.weights)
         Th = ca.mtimes(W, rec.stress_expr(xs[:8], ps))
-        target = ca.vertcat(*[tg(ts) for tg in targets])
         dtarget = ca.jacobian(target, ts)
-        self.w = fd.trace_weights()
-        self.volumetric = not np.allclose(self.w, 0.0)
+        self.n_held = len(fd.names)
+        self.volumetric = not np.allclose(fd.trace_weights(), 0.0)
         I3 = ca.DM(np.eye(3).reshape(9))
 
         def F(L):     # (dT_h/dx) f(x, L) - target_h'
@@ -66,33 +75,43 @@ class _Step:
         f = rec.rhs_expr(xs[:8], L, ps)
         ode = ca.vertcat(f, xs[8] * (L[0] + L[4] + L[8]), L[1])
         drift = alpha * (Th - target)
-        self.L_fun = ca.Function("L", [ts, us], [L])
-        self.Lp_fun = ca.Function("Lp", [ts], [Lp])
-        self.target_fun = ca.Function("target", [ts], [target, dtarget])
-        self.c_fun = ca.Function("c", [ts, us], [c])
+        self.L_fun = ca.Function("L", [ts, us, Lc], [L])
+        self.Lp_fun = ca.Function("Lp", [ts, Lc], [Lp])
+        self.target_fun = ca.Function("target", [ts, tc], [target, dtarget])
+        self.c_fun = ca.Function("c", [ts, us, Lc], [c])
         self.chunk = chunk
-        algs = {}
-        branches = (1.0, -1.0) if self.volumetric else (None,)
-        for sigma in branches:
+        self._alg = {}
+        self.branches = (1.0, -1.0) if self.volumetric else (None,)
+        for sigma in self.branches:
             if sigma is None:
-                algs[sigma] = F(L) + drift
+                self._alg[sigma] = F(L) + drift
             else:
                 L0 = L + c / 3 * I3                           # same D' and spin, D.I = 0
                 Ls = L0 - sigma / 3 * I3                      # same D' and spin, c = sigma (1/s)
                 F0 = F(L0)
-                algs[sigma] = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
+                self._alg[sigma] = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
+        self.key = ("mixed", "sx" if externals is None else "compiled", str(ode),
+                    tuple(str(a) for a in self._alg.values()),
+                    tuple(str(a) for _, args, _ in rec.calls for a in args), chunk, tuple(sorted(opts.items())))
+        self._model, self._rec, self._ode = model, rec, ode
+        self._symbols = (ts, xs, us, ps, ca.vertcat(ps, ca.SX.sym("t_a"), ca.SX.sym("delta"), Lc, tc))
+        self._opts, self._dae, self._built = opts, {}, {}
 
-        in_tau = rec.substitute(ts, ta + tau * dl)
-        p_full = ca.vertcat(ps, ta, dl)
-        self._dae = {}
-        for sigma, alg in algs.items():
-            ode_tau, alg_tau = dl * in_tau(ode), in_tau(alg)
-            if externals is None:
+    def dae(self, sigma):
+        """The DAE on the branch sigma in tau (built once)."""
+        if sigma not in self._dae:
+            ts, xs, us, ps, p_full = self._symbols
+            ta, dl, tau = p_full[ps.numel()], p_full[ps.numel() + 1], ca.SX.sym("tau")
+            rec = Recorder(self._rec.externals)          # this branch's own copy of the recorded calls
+            rec.calls = list(self._rec.calls)
+            in_tau = rec.substitute(ts, ta + tau * dl)
+            ode, alg = dl * in_tau(self._ode), in_tau(self._alg[sigma])
+            if rec.externals is None:
                 self._dae[sigma] = {"x": xs, "z": us, "p": p_full, "t": tau,
-                                    "ode": on_sx_graph(model, rec, ode_tau), "alg": on_sx_graph(model, rec, alg_tau)}
+                                    "ode": on_sx_graph(self._model, rec, ode), "alg": on_sx_graph(self._model, rec, alg)}
             else:
-                self._dae[sigma] = oracle(f"{name}_{_BRANCH_NAMES[sigma]}", rec, tau, xs, p_full, ode_tau, us, alg_tau)
-        self._name, self._opts, self._built = name, opts, {}
+                self._dae[sigma] = oracle(f"mixed_{_BRANCH_NAMES[sigma]}", rec, tau, xs, p_full, ode, us, alg)
+        return self._dae[sigma]
 
     def integrator(self, sigma, n_out=1):
         """IDAS on the branch sigma over tau in [0, 1] with n_out equally spaced outputs; built once per n_out.
@@ -104,9 +123,48 @@ class _Step:
         key = (sigma, n_out)
         if key not in self._built:
             grid = np.arange(1, n_out + 1) / n_out
-            tag = f"{_BRANCH_NAMES[sigma]}_{n_out}"
-            self._built[key] = ca.integrator(f"{self._name}_{tag}", "idas", self._dae[sigma], 0.0, grid, self._opts)
+            name = f"mixed_{_BRANCH_NAMES[sigma]}_{n_out}"
+            self._built[key] = ca.integrator(name, "idas", self.dae(sigma), 0.0, grid, self._opts)
         return self._built[key]
+
+
+def _constant_values(e, n):
+    """The values of ``e`` (n entries) when it holds no symbol (a constant L or target), else None."""
+    return None if ca.symvar(ca.SX(e)) else np.array(ca.evalf(e), dtype=float).reshape(n)
+
+
+class _BoundStep:
+    """A shared ``_Step`` with this step's constant L and targets: the calls the run makes."""
+
+    def __init__(self, form: _Step, L_values, target_values):
+        self.form = form
+        self.Lc = np.zeros(9) if L_values is None else L_values
+        self.tc = np.zeros(form.n_held) if target_values is None else target_values
+        self.volumetric, self.chunk = form.volumetric, form.chunk
+
+    def p_full(self, P, t_a, delta):
+        return np.concatenate([P, [t_a, delta], self.Lc, self.tc])
+
+    def L_fun(self, t, u):
+        return self.form.L_fun(t, u, self.Lc)
+
+    def Lp_fun(self, t):
+        return self.form.Lp_fun(t, self.Lc)
+
+    def target_fun(self, t):
+        return self.form.target_fun(t, self.tc)
+
+    def c_fun(self, t, u):
+        return self.form.c_fun(t, u, self.Lc)
+
+    def integrator(self, sigma, n_out=1):
+        return self.form.integrator(sigma, n_out)
+
+
+def _shared_step(model, *args) -> _BoundStep:
+    """The step's ``_Step``, from the Model's ``built_steps`` when one of its structure was built."""
+    form = _Step(model, *args)
+    return _BoundStep(remember(model, form.key, lambda: form), form.L_values, form.target_values)
 
 
 def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
@@ -147,7 +205,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     state, u = run.X[-1][0], None
     t = float(t0)
     for k, step in enumerate(steps):
-        dae = _Step(model, externals, fd, step, target_fns, len(P), chunk, alpha, opts, f"mixed{k}")
+        dae = _shared_step(model, externals, fd, step, target_fns, len(P), chunk, alpha, opts)
         grid = _step_grid(step, total, samples, t)
         state, u, t = run.step(k, step, dae, grid, state, u, t)
     return run.trajectory()
@@ -251,7 +309,7 @@ class _Run:
 
     def _integrate(self, k, step, dae, integ, sigma, t, x, z, delta):
         try:
-            sol = integ(x0=x, z0=z, p=np.concatenate([self.P, [t, delta]]))
+            sol = integ(x0=x, z0=z, p=dae.p_full(self.P, t, delta))
         except RuntimeError as exc:
             raise self._idas_failure(k, step, dae, sigma, t, x, z, delta, exc) from exc
         return np.array(sol["xf"]).T, np.array(sol["zf"]).T
@@ -279,7 +337,7 @@ class _Run:
         for _ in range(30):
             width /= 2
             try:
-                sol = single(x0=x_lo, z0=z_lo, p=np.concatenate([self.P, [t + lo, width]]))
+                sol = single(x0=x_lo, z0=z_lo, p=dae.p_full(self.P, t + lo, width))
             except RuntimeError:
                 continue
             lo += width

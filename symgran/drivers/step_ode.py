@@ -25,7 +25,7 @@ from ..runtime.casadi_calls import call_into
 from .compiled_ode import Recorder, on_sx_graph, oracle
 from .coupling import L_INDEX
 
-__all__ = ["BuiltStep", "build_step", "step_dae"]
+__all__ = ["BuiltStep", "build_step", "remember", "step_dae"]
 
 _CACHED_STEPS = 64
 _L_BLOCK = 256                 # outputs per call of the mapped L
@@ -121,25 +121,32 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
     ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, xs), L_const)
     key = ("sx" if externals is None else "compiled", str(ode), str(Lv),
            tuple(str(a) for _, args, _ in rec.calls for a in args), n_x, n_out, tuple(sorted(options.items())))
+
+    def make():
+        in_tau = rec.substitute(ts, ta + tau * dl)
+        ode_tau, L_tau = dl * in_tau(ode), in_tau(Lv)
+        p_full = ca.vertcat(ps, ta, dl, L_const)
+        if externals is None:
+            dae = {"x": xs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
+        else:
+            dae = oracle("step_ode", rec, tau, xs, p_full, ode_tau)
+        grid = np.arange(1, n_out + 1) / n_out
+        integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
+        L = ca.Function("L", [tau, xs, p_full], [L_tau], ["t", "x", "p"], ["L"])
+        # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
+        return BuiltStep(integ, L, values, n_out, None if values is not None else L.map(min(n_out, _L_BLOCK)))
+
+    built = remember(model, key, make)
+    return built if values is None else BuiltStep(built.integrator, built.L, values, n_out, built.L_on_grid)
+
+
+def remember(model, key, make):
+    """``model.built_steps[key]``, made by ``make()`` when absent; the last ``_CACHED_STEPS`` used are kept."""
     cache = model.built_steps
     if key in cache:
         cache.move_to_end(key)
-        built = cache[key]
-        return built if values is None else BuiltStep(built.integrator, built.L, values, n_out, built.L_on_grid)
-
-    in_tau = rec.substitute(ts, ta + tau * dl)
-    ode, Lv = dl * in_tau(ode), in_tau(Lv)
-    p_full = ca.vertcat(ps, ta, dl, L_const)
-    if externals is None:
-        dae = {"x": xs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode)}
-    else:
-        dae = oracle("step_ode", rec, tau, xs, p_full, ode)
-    grid = np.arange(1, n_out + 1) / n_out
-    integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
-    L = ca.Function("L", [tau, xs, p_full], [Lv], ["t", "x", "p"], ["L"])
-    # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
-    built = BuiltStep(integ, L, values, n_out, None if values is not None else L.map(min(n_out, _L_BLOCK)))
-    cache[key] = built
+        return cache[key]
+    cache[key] = made = make()
     if len(cache) > _CACHED_STEPS:
         cache.popitem(last=False)
-    return built
+    return made

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from symgran.drivers.compiled_ode import Recorder
+from symgran.drivers.mixed import run_mixed_path
 from symgran.drivers.coupling import sliding_block
 from symgran.drivers.strain_path import StrainStep, constant, ramp, run_strain_path, step_dae
 from symgran.examples import paper
@@ -125,6 +126,31 @@ def test_steps_of_one_structure_share_one_integrator(model, graph):
     assert len(model.built_steps) == 1
 
 
+def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_parameters(model):
+    """Fig. 5's three constant rates share one DAE (L and the held targets are parameters), the ramp
+    has its own; a rerun with other parameters and another start builds nothing and gives exactly
+    what a fresh Model gives."""
+    from symgran.runtime import Model
+    model.built_steps.clear()
+    paper.fig5(model, samples=400)
+    mixed = [v for k, v in model.built_steps.items() if k[0] == "mixed"]
+    assert len(mixed) == 2 and len(model.built_steps) == 2
+    assert {s.L_values is None for s in mixed} == {True, False}
+    assert all(s.target_values is not None for s in mixed)        # held at their initial values
+    built = {id(i) for s in mixed for i in s._built.values()}
+    steps = paper._reversal_steps(10.0, 0.75)
+    x0 = table5_state(mirror=True)
+    x0[7] -= 2e-4                                                   # another start: other held stresses
+    P = model.parameters(a4=1.5 * model.defaults["a4"])
+    again = run_mixed_path(model, x0, steps, p=P, samples=400)
+    assert len(model.built_steps) == 2
+    assert {id(i) for s in mixed for i in s._built.values()} >= built      # the same integrators, reused
+    fresh = run_mixed_path(Model("granular"), x0, steps, p=P, samples=400)
+    assert np.array_equal(again.x, fresh.x) and np.array_equal(again.t, fresh.t)
+    first = paper.fig5(model, samples=400)["ramp"]
+    assert np.max(np.abs(first.x[:, 7] - again.x[:, 7])) > 1e-5        # the parameters did change the path
+
+
 def test_graph_is_checked(model):
     with pytest.raises(ValueError, match="graph = 'jit': must be 'auto', 'compiled' or 'sx'"):
         run_strain_path(model, table5_state(), [CASES["ramp"][0]], graph="jit")
@@ -182,7 +208,12 @@ def _mixed_step(model, externals, held, step, alpha=10.0):
     from symgran.drivers.rates import FreeDirections
     fd = FreeDirections.for_held(held, model.stress_names)
     targets = [lambda t, v=v: ca.SX(v) + 10.0 * t for v in range(len(fd.names))]   # ramped, so d/dt counts
-    return _Step(model, externals, fd, step, targets, len(model.parameter_names), 200, alpha, {}, "m")
+    return _Step(model, externals, fd, step, targets, len(model.parameter_names), 200, alpha, {})
+
+
+def _p_full(form, P, t_a, delta):
+    from symgran.drivers.mixed import _BoundStep
+    return _BoundStep(form, form.L_values, form.target_values).p_full(P, t_a, delta)
 
 
 def _dae_jacobians(dae):
@@ -204,9 +235,10 @@ def test_the_mixed_dae_jacobian_is_casadi_ad_of_the_sx_dae(model, P, held):
     ref, got = _mixed_step(model, None, held, step), _mixed_step(model, model.casadi_externals(), held, step)
     X, T = _points(None, n=3)
     rng = np.random.default_rng(4)
-    p_full = np.concatenate([P, [0.3, 2.0]])
-    for sigma in ref._dae:
-        a, b = _dae_jacobians(got._dae[sigma]), _dae_jacobians(ref._dae[sigma])
+    p_full = _p_full(ref, P, 0.3, 2.0)
+    assert ref.branches == got.branches == (1.0, -1.0)       # each of these frees a volumetric rate
+    for sigma in ref.branches:
+        a, b = _dae_jacobians(got.dae(sigma)), _dae_jacobians(ref.dae(sigma))
         for x, t in zip(X, T):
             z = rng.uniform(-1e-3, 1e-3, len(held))
             for k, (u, v) in enumerate(zip(a(t, x, z, p_full), b(t, x, z, p_full))):
@@ -225,10 +257,11 @@ def test_a_wrong_stress_rate_block_is_caught(model, P, monkeypatch):
     step = StrainStep(1.0, constant([0, 1e-3, 0, 0, 0, 0, 0, 0, 0]))
     # without the drift term, whose dT/dx would hide a wrong d(Tdot)/dx
     ref, got = _mixed_step(model, None, ("T22",), step, 0.0), _mixed_step(model, ext, ("T22",), step, 0.0)
-    x, z, p_full = _points(None)[0][0], np.array([1e-4]), np.concatenate([P, [0.0, 1.0]])
+    x, z, p_full = _points(None)[0][0], np.array([1e-4]), _p_full(ref, P, 0.0, 1.0)
+    assert ref.L_values is not None and p_full[len(P) + 2:len(P) + 11].tolist() == ref.L_values.tolist()
     alg_x, sigma = 7, 1.0                                # jac:alg:x, the compaction branch
-    assert _relative(_dae_jacobians(got._dae[sigma])(0.5, x, z, p_full)[alg_x],
-                     _dae_jacobians(ref._dae[sigma])(0.5, x, z, p_full)[alg_x]) > 1e-3
+    assert _relative(_dae_jacobians(got.dae(sigma))(0.5, x, z, p_full)[alg_x],
+                     _dae_jacobians(ref.dae(sigma))(0.5, x, z, p_full)[alg_x]) > 1e-3
 
 
 def test_stress_rate_is_casadi_ad_of_the_stress_times_the_rhs(model, P):
