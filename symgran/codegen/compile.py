@@ -13,8 +13,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 __all__ = ["CompileError", "cache_dir", "compile_source", "compile_functions", "find_compiler", "CFLAGS"]
@@ -61,6 +59,7 @@ def compile_source(c_text, stem: str, compiler: str | None = None, key: str | No
     tmp_lib = folder / f"lib{stem}.so.tmp{os.getpid()}"
     cmd = [cc, *CFLAGS, str(src), "-o", str(tmp_lib), "-lm"]
     try:
+        import subprocess           # here, not at the top: loading a cached library needs no compiler
         res = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as exc:
         raise CompileError(f"cannot run the C compiler {cc!r}: {exc.strerror}") from exc
@@ -80,6 +79,7 @@ def compile_functions(functions: dict, source_hash: str, model: str, compiler: s
         cg = ca.CodeGenerator(f"{model}_gen.c", {"with_header": False})
         for n in names:
             cg.add(functions[n])
+        import tempfile
         with tempfile.TemporaryDirectory() as tmp:
             return Path(cg.generate(tmp + os.sep)).read_text()
 

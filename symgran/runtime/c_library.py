@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import ctypes
 import math
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -135,6 +134,7 @@ class CLibrary:
 
     def _executor(self):
         if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor    # only with threads: it costs 10 ms to import
             self._pool = ThreadPoolExecutor(self.threads)
         return self._pool
 

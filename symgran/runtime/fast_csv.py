@@ -13,7 +13,6 @@ from __future__ import annotations
 import ctypes
 import functools
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -89,6 +88,7 @@ def csv_rows(table, prefix: str = "", threads: int = 1) -> list | None:
 
     if k == 1:
         return [block(0, a.shape[0])]
+    from concurrent.futures import ThreadPoolExecutor        # only with threads: it costs 10 ms to import
     with ThreadPoolExecutor(k) as pool:
         return list(pool.map(block, edges[:-1], edges[1:]))
 

@@ -1,7 +1,6 @@
 """Objectivity along a path: superposed rigid rotation Q(t), Q' != 0, gives T -> Q T Q^T."""
 import casadi as ca
 import numpy as np
-import pytest
 from scipy.linalg import expm
 
 from symgran.drivers import StrainStep, run_strain_path
