@@ -191,17 +191,18 @@ class CLibrary:
             raise ValueError(f"material_point_step: x {x_n.shape}, L {L.shape}, p {p.shape}; expected (n, 8), "
                              f"(n, 9) and ({self.n_p},) or (n, {self.n_p})")
         p_stride = 0 if p.ndim == 1 else self.n_p
-        # one buffer for the double outputs, so that a small batch pays for two pointers, not seven
+        # one buffer for the double outputs (a small batch pays for one allocation, not five), each
+        # output a contiguous (n, width) block of it, so that threads write their rows in place
         widths = (8, 6, 72, 54, 1)
-        buf = np.empty((n, sum(widths)))
+        buf = np.empty(n * sum(widths))
         status = np.zeros((n, 4), dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
         offsets = np.cumsum((0,) + widths[:-1])
+        outs = [buf[n * o:n * (o + w)].reshape(n, w) for o, w in zip(offsets, widths)]
         base, sbase, xb, Lb, pb = (buf.ctypes.data, status.ctypes.data, x_n.ctypes.data, L.ctypes.data,
                                    p.ctypes.data)
 
         def run(start, stop):
-            row = 8 * sum(widths) * start
-            ptr = [base + row + 8 * int(o) * (stop - start) for o in offsets]
+            ptr = [base + 8 * (n * int(o) + start * w) for o, w in zip(offsets, widths)]
             fn(stop - start, xb + 64 * start, Lb + 72 * start, float(h), pb + (8 * start * self.n_p if p_stride else 0),
                p_stride, float(tol), int(max_iterations), int(bool(tangent)), *ptr[:4],
                sbase + status.itemsize * 4 * start, ptr[4])
@@ -211,21 +212,8 @@ class CLibrary:
             run(0, n)
         else:
             list(self._executor().map(lambda c: run(*c), chunks))
-        return self._split(buf, chunks, widths) + (status,)
-
-    @staticmethod
-    def _split(buf, chunks, widths):
-        """The outputs as arrays: each chunk of ``buf`` holds its rows block by block (x, T, dx/dL, dT/dL, r)."""
-        flat = buf.reshape(-1)
-        total = sum(widths)
-        parts = [[] for _ in widths]
-        for start, stop in chunks:
-            m, at = stop - start, total * start
-            for k, w in enumerate(widths):
-                parts[k].append(flat[at:at + m * w].reshape(m, w))
-                at += m * w
-        x, T, dx, dT, r = (np.concatenate(p) if len(p) > 1 else p[0] for p in parts)
-        return x, T, dx.reshape(-1, 8, 9), dT.reshape(-1, 6, 9), r.reshape(-1)
+        x, T, dx, dT, r = outs
+        return x, T, dx.reshape(n, 8, 9), dT.reshape(n, 6, 9), r.reshape(n), status
 
     # -- the numpy module's interface -------------------------------------------
     def rhs(self, x, L, p, out=None):

@@ -77,7 +77,7 @@ def test_per_point_parameters_and_threads(model, P):
         np.testing.assert_array_equal(s.dT_dL[0], r.dT_dL[k])
     assert not np.allclose(r.stress, material_point_update(one, x, L, 1e-2, P).stress, rtol=1e-3, atol=0)
     two = material_point_update(model.c_library(threads=2), x, L, 1e-2, Ps)
-    for field in ("x", "stress", "dx_dL", "dT_dL", "iterations", "converged"):
+    for field in ("x", "stress", "dx_dL", "dT_dL", "iterations", "converged", "residual"):
         np.testing.assert_array_equal(getattr(two, field), getattr(r, field))
 
 
