@@ -212,12 +212,24 @@ def check_backends(numpy_module, casadi_functions, P, n=200, seed=3) -> CheckRes
 
 
 
-# Entrywise C-vs-numpy tolerance over the sampled domain, by function (default 1e-9).  The stress
-# rate (dT/dx) f sums products of dT/dx and f, and its Jacobian holds second derivatives of T: at
-# the far states of the domain (B_e entries of 250, rates of 1e10) their terms cancel so much that
-# numpy and C, each, are within 4e-6 of the same expression evaluated in 80-bit long double (up
-# to 4e-6 apart); near Table 5 they agree to 1e-11 (tests/runtime/test_c_library.py).
+# The C check measures each side's rounding error against the same program evaluated in 80-bit long
+# double (numpy's longdouble on x86: the same operations and double constants, a 64-bit mantissa).
+# Entry by entry, C passes within C_ROUNDING_FACTOR times numpy's largest error on that entry over
+# the samples, or within C_FLOOR of the entry's scale.  The factor is wide because at an
+# ill-conditioned entry rounding is luck: at one far state of the domain (B_e entries of 250, rates
+# of 1e10) numpy is 5e-9 off an entry of d(Tdot)/dx, whose second derivatives of T cancel, and C
+# 9e-7, only because C writes small integer powers as products (printed with pow() the two agree
+# to the bit).  Where entries round to 1e-13 the floor decides.  Without an extended long double
+# (e.g. on arm64 macOS, where it is double) C is compared with numpy directly, at C_FLOOR or at
+# C_AGREEMENT for the stress rate and its Jacobian.
+C_FLOOR = 1e-9
+C_ROUNDING_FACTOR = 1000.0
 C_AGREEMENT = {"stress_rate": 1e-5, "stress_rate_jac": 1e-5}
+
+
+def extended_long_double() -> bool:
+    """Whether numpy's longdouble carries more precision than double here."""
+    return bool(np.finfo(np.longdouble).eps < 1e-18)
 
 
 def entry_scale(block, value, P, shape):
@@ -236,28 +248,39 @@ def entry_scale(block, value, P, shape):
         scale = np.maximum(scale, np.tile(natural, shape[0]))
     return np.maximum(scale, 1e-300)
 
-def check_c_library(numpy_module, c_library, P, n=2000, seed=4) -> CheckResult:
+def check_c_library(numpy_module, c_library, P, n=2000, seed=4, reference=None) -> CheckResult:
     """The generated C against the generated numpy: every exported function, on the sampled domain.
 
     Both print the same SymPy program, so they differ only by the order of
     floating-point operations (products for small powers, loop-invariant
-    parameter terms): entry by entry, within 1e-9 of that entry's scale
-    (``entry_scale``), and non-finite in exactly the same places.
-    ``c_library`` is a ``CLibrary``, or the exception that building it raised
-    (then the check is not run: the C library is optional).
+    parameter terms).  Entry by entry, in units of the entry's scale
+    (``entry_scale``), C's difference from the program in long double must be
+    within ``C_ROUNDING_FACTOR`` times numpy's largest difference for that
+    entry, or ``C_FLOOR``; and both must be non-finite in exactly the same
+    places.  ``reference`` (default: the numpy module in long double where that
+    is extended precision) gives the long-double outputs of a function
+    ``reference(fn, call)``.  ``c_library`` is a ``CLibrary``, or the exception
+    that building it raised (then the check is not run: the C library is optional).
     """
     t0 = time.perf_counter()
     name = "numpy and generated C agree"
     if isinstance(c_library, Exception):
         return CheckResult(name, "numerical", NOT_RUN, where=str(c_library), seconds=time.perf_counter() - t0)
+    if reference is None and extended_long_double():
+        def reference(fn, call):
+            return getattr(numpy_module, fn)(*(np.asarray(a, dtype=np.longdouble) for a in call))
     rng = np.random.default_rng(seed)
     X, L = sample_domain(rng, n, P[numpy_module.PARAMETER_NAMES.index("phi_J")])
     worst, where = 0.0, ""
+    rounding = {}              # output -> (numpy's, C's) largest error against long double
     with np.errstate(all="ignore"):
-        for fn, (args, _) in numpy_module.C_SIGNATURES.items():
+        for fn, (args, shapes) in numpy_module.C_SIGNATURES.items():
             call = (X, L, P) if "L" in args else (X, P)
             a, b = getattr(numpy_module, fn)(*call), getattr(c_library, fn)(*call)
-            for k, (u, v) in enumerate(zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,))):
+            r = reference(fn, call) if reference is not None else None
+            a, b = (a if isinstance(a, tuple) else (a,)), (b if isinstance(b, tuple) else (b,))
+            r = None if r is None else (r if isinstance(r, tuple) else (r,))
+            for k, (u, v) in enumerate(zip(a, b)):
                 u, v = u.reshape(n, -1), v.reshape(n, -1)
                 fin = np.isfinite(u)
                 same_nonfinite = (u == v) | (np.isnan(u) & np.isnan(v))     # inf of one sign, or NaN, in both
@@ -266,15 +289,24 @@ def check_c_library(numpy_module, c_library, P, n=2000, seed=4) -> CheckResult:
                     i = int(np.flatnonzero(mismatch)[0])
                     return CheckResult(name, "numerical", FAIL, np.inf, f"{fn} output {k}: non-finite pattern differs "
                                        f"at x={X[i].tolist()}", seconds=time.perf_counter() - t0)
-                u, v = np.where(fin, u, 0.0), np.where(fin, v, 0.0)
-                value = (a[0] if isinstance(a, tuple) else a).reshape(n, -1)
-                err = np.abs(u - v) / entry_scale(u, value, P, numpy_module.C_SIGNATURES[fn][1][k])
-                err /= C_AGREEMENT.get(fn, 1e-9)       # in units of the function's tolerance
+                scale = entry_scale(np.where(fin, u, 0.0), a[0].reshape(n, -1), P, shapes[k])
+                if r is None:
+                    err = np.abs(np.where(fin, u - v, 0.0)) / scale / C_AGREEMENT.get(fn, C_FLOOR)
+                else:
+                    ref = np.asarray(r[k], dtype=float).reshape(n, -1)
+                    ok = fin & np.isfinite(ref)
+                    numpy_error = np.where(ok, np.abs(u - ref), 0.0) / scale
+                    c_error = np.where(ok, np.abs(v - ref), 0.0) / scale
+                    rounding[f"{fn}[{k}]"] = (float(numpy_error.max(initial=0.0)), float(c_error.max(initial=0.0)))
+                    err = c_error / np.maximum(C_FLOOR, C_ROUNDING_FACTOR * numpy_error.max(axis=0, initial=0.0))
                 if err.size and err.max() > worst:
                     i, j = np.unravel_index(np.argmax(err), err.shape)
                     worst, where = float(err[i, j]), f"{fn} output {k}, entry {j}, at x={X[i].tolist()}"
     status = PASS if worst <= 1.0 else FAIL
+    how = (f"C's error against the program in long double within {C_ROUNDING_FACTOR:g}x numpy's largest on "
+           f"that entry, or {C_FLOOR:g} of its scale" if reference is not None else
+           f"C against numpy (no extended long double here) within {C_FLOOR:g} of each entry's scale (1e-5 for "
+           f"the stress rate and its Jacobian)")
     return CheckResult(name, "numerical", status, worst, "" if status == PASS else where,
-                       f"{n} samples, every C function; entrywise, within 1e-9 of the entry's scale (1e-5 "
-                       f"for the stress rate and its Jacobian); the value is the worst ratio to that tolerance",
-                       time.perf_counter() - t0)
+                       f"{n} samples, every C function; entrywise: {how}; the value is the worst ratio to that "
+                       f"tolerance", time.perf_counter() - t0, {"rounding_numpy_c": rounding})

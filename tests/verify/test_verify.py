@@ -150,6 +150,57 @@ def test_the_c_check_passes_and_catches_a_hand_edited_c_file(tmp_path, granular_
     assert results["generated code matches derivation"].status == FAIL
 
 
+class _Perturbed:
+    """A C library whose ``fn`` output ``k`` is off by ``rel`` (relative): a subtly wrong C file."""
+
+    def __init__(self, lib, fn, k, rel):
+        self.lib, self.fn, self.k, self.rel = lib, fn, k, rel
+
+    def __getattr__(self, name):
+        got = getattr(self.lib, name)
+        if name != self.fn:
+            return got
+
+        def wrong(*args):
+            out = got(*args)
+            parts = list(out) if isinstance(out, tuple) else [out]
+            parts[self.k] = parts[self.k] * (1 + self.rel)
+            return tuple(parts) if isinstance(out, tuple) else parts[0]
+        return wrong
+
+
+def test_the_c_check_holds_each_entry_to_numpy_s_own_rounding_error():
+    """The stress rate's Jacobian was held to a fixed 1e-5, which its d/dx needs at the far states
+    (numpy 2e-6 off there); now each entry is held to numpy's own rounding error on it (or 1e-9),
+    so C 1e-7 off in d/dp or in d/dx fails."""
+    from symgran.runtime import Model
+    from symgran.verify.numerical import C_AGREEMENT, check_c_library, extended_long_double
+    if not extended_long_double():
+        pytest.skip("numpy's longdouble is double here: the check compares C with numpy directly")
+    m = Model("granular")
+    lib, P = m.c_library(), m.parameters()
+    right = check_c_library(m.numpy, lib, P, n=500)
+    assert right.status == PASS
+    numpy_error, c_error = right.data["rounding_numpy_c"]["stress_rate_jac[1]"]
+    assert 1e-7 < numpy_error < C_AGREEMENT["stress_rate_jac"]        # what the fixed tolerance was for
+    for k in (1, 3):                                                   # d/dx, d/dp
+        wrong = check_c_library(m.numpy, _Perturbed(lib, "stress_rate_jac", k, 1e-7), P, n=500)
+        assert wrong.status == FAIL and f"stress_rate_jac output {k}" in wrong.where
+    assert 1e-7 < C_AGREEMENT["stress_rate_jac"]              # the fixed tolerance would have let both pass
+
+
+def test_without_an_extended_long_double_the_c_check_compares_c_with_numpy(monkeypatch):
+    from symgran.runtime import Model
+    from symgran.verify import numerical
+    monkeypatch.setattr(numerical, "extended_long_double", lambda: False)
+    m = Model("granular")
+    lib, P = m.c_library(), m.parameters()
+    r = numerical.check_c_library(m.numpy, lib, P, n=500)
+    assert r.status == PASS and "no extended long double" in r.detail
+    wrong = numerical.check_c_library(m.numpy, _Perturbed(lib, "stress", 0, 1e-6), P, n=500)
+    assert wrong.status == FAIL and "stress output 0" in wrong.where
+
+
 def test_without_a_compiler_the_c_check_is_not_run_and_says_why(tmp_path, monkeypatch):
     monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
