@@ -33,11 +33,16 @@ _L_BLOCK = 256                 # outputs per call of the mapped L
 
 @dataclass(frozen=True)
 class BuiltStep:
-    integrator: object          # casadi.Function: x0 and p_full -> xf on tau = 1/n ... 1
+    integrator: object          # casadi.Function: x0 - offset and p_full -> xf - offset on tau = 1/n ... 1
     L: object                   # casadi.Function (tau, x, p_full) -> L
     L_values: np.ndarray | None  # the step's L when it is constant (then it is in p_full)
     n_out: int
     L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
+    offset: np.ndarray | None = None   # the reference state that CVODES's states are taken from
+
+    def run(self, state, P_full):
+        """The states at the n_out outputs from ``state`` at tau = 0: (n_out, n_x)."""
+        return call_into(self.integrator, {"x0": state - self.offset, "p": P_full}, ["xf"])["xf"] + self.offset
 
     def L_values_on_grid(self, x, P_full):
         """L at the n_out outputs tau = 1/n ... 1 with states x (n_out, n_x): (n_out, 9)."""
@@ -60,6 +65,18 @@ class BuiltStep:
         """p_full = [P, t_a, delta, L values (zeros unless L is constant)]."""
         Lc = np.zeros(9) if self.L_values is None else self.L_values
         return np.concatenate([P, [t_start, duration], Lc])
+
+
+def reference_state(n_x):
+    """CVODES integrates x - reference_state: J_se, the diagonal of B_e and det F less 1.
+
+    Its error test is relative to each state's size, and near the reference these are 1 plus
+    elastic strains of 1e-3: taken as they are, rtol 1e-10 would hold J_se - 1, on which p
+    hangs, to only 1e-7 of itself.  The deviations are held to rtol of their own size.
+    """
+    offset = np.zeros(n_x)
+    offset[[0, 1, 2, 3, 8]] = 1.0
+    return offset
 
 
 def _symbols(n_x, n_p):
@@ -115,10 +132,12 @@ def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
 def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltStep:
     """The step's integrator over tau in [0, 1] with ``n_out`` equally spaced outputs (built once
     per structure, output count, graph and options)."""
-    tau, xs, ps, ta, dl, L_const = _symbols(n_x, len(model.parameter_names))
+    tau, zs, ps, ta, dl, L_const = _symbols(n_x, len(model.parameter_names))
+    offset = reference_state(n_x)
+    xs = zs + ca.DM(offset)             # the model's states; CVODES's are zs (``reference_state``)
     ts = ca.SX.sym("t")                 # L(t) and the coupling see a symbol (they may differentiate in t)
     rec = Recorder(externals)
-    ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, xs), L_const)
+    ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, zs), L_const)
     key = ("sx" if externals is None else "compiled", str(ode), str(Lv),
            tuple(str(a) for _, args, _ in rec.calls for a in args), n_x, n_out, tuple(sorted(options.items())))
 
@@ -127,17 +146,21 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
         ode_tau, L_tau = dl * in_tau(ode), in_tau(Lv)
         p_full = ca.vertcat(ps, ta, dl, L_const)
         if externals is None:
-            dae = {"x": xs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
+            dae = {"x": zs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
         else:
-            dae = oracle("step_ode", rec, tau, xs, p_full, ode_tau)
+            dae = oracle("step_ode", rec, tau, zs, p_full, ode_tau)
         grid = np.arange(1, n_out + 1) / n_out
         integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
-        L = ca.Function("L", [tau, xs, p_full], [L_tau], ["t", "x", "p"], ["L"])
+        x_model = ca.SX.sym("x", n_x)
+        L = ca.Function("L", [tau, x_model, p_full], [ca.substitute(L_tau, zs, x_model - ca.DM(offset))],
+                        ["t", "x", "p"], ["L"])
         # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
-        return BuiltStep(integ, L, values, n_out, None if values is not None else L.map(min(n_out, _L_BLOCK)))
+        return BuiltStep(integ, L, values, n_out, None if values is not None else L.map(min(n_out, _L_BLOCK)),
+                         offset)
 
     built = remember(model, key, make)
-    return built if values is None else BuiltStep(built.integrator, built.L, values, n_out, built.L_on_grid)
+    return built if values is None else BuiltStep(built.integrator, built.L, values, n_out, built.L_on_grid,
+                                                  built.offset)
 
 
 def remember(model, key, make):

@@ -229,7 +229,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
         if k == 0:
             L_out.append(call_into(built.L, {"t": 0.0, "x": state, "p": P_full}, ["L"])["L"])
         try:
-            sol = call_into(built.integrator, {"x0": state, "p": P_full}, ["xf"])["xf"]
+            sol = built.run(state, P_full)
         except RuntimeError as exc:
             raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
                            extra_names) from exc

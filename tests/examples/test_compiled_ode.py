@@ -151,6 +151,19 @@ def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_paramet
     assert np.max(np.abs(first.x[:, 7] - again.x[:, 7])) > 1e-5        # the parameters did change the path
 
 
+def test_cvodes_holds_the_elastic_strains_not_one_plus_them_to_rtol(model):
+    """CVODES integrates J_se - 1 and the diagonal of B_e less 1 (``step_ode.reference_state``): p hangs
+    on J_se - 1 (about 1e-3 here), which rtol 1e-10 held to only 1e-7 of itself when J_se was the state.
+    Fig. 4 at the default tolerance was 1e-6 off a tight reference in p; it is now within 1e-7."""
+    from symgran.drivers.step_ode import reference_state
+    assert reference_state(10).tolist() == [1, 1, 1, 1, 0, 0, 0, 0, 1, 0]
+    ref = paper.fig4(model, rtol=1e-11, atol=1e-14)["ramp"]
+    got = paper.fig4(model)["ramp"]
+    p_ref = ref.columns["p"]
+    assert np.max(np.abs(got.columns["p"] - p_ref)) / np.max(np.abs(p_ref)) < 1e-7
+    assert np.array_equal(got.x[0], table5_state(mirror=True))        # the states are the model's, offset undone
+
+
 def test_graph_is_checked(model):
     with pytest.raises(ValueError, match="graph = 'jit': must be 'auto', 'compiled' or 'sx'"):
         run_strain_path(model, table5_state(), [CASES["ramp"][0]], graph="jit")
