@@ -249,8 +249,10 @@ def comparison(model, figures, repeat, hw_rtols):
                 _forget_built_steps(model)
                 curves = getattr(paper, fig)(model, rtol=sym_rtol, graph=graph)
                 paper._write_trajectories(os.path.join(tmp, f"{fig}.csv"), curves, "curve")
-            t_sym = median_time(run_symgran, repeat)
-            t_sym_sx = median_time(lambda: run_symgran(graph="sx"), repeat)
+            # symgran's runs take a fraction of a second, so a burst of load on this shared machine
+            # moves a median of three; nine cost little (the hand-written run takes seconds)
+            t_sym = median_time(run_symgran, 3 * repeat)
+            t_sym_sx = median_time(lambda: run_symgran(graph="sx"), 3 * repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
                 counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
