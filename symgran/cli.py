@@ -92,7 +92,7 @@ def _paper(args) -> int:
     load_shared(model)
     cost = {f: s + (p if plots else 0.0) for f, (s, p) in FIGURE_SECONDS.items()}
     try:
-        reports = run_shared(figs, lambda fig: _paper_figure(fig, args.out, model, plots), 
+        reports = run_shared(figs, lambda fig: _paper_figure(fig, args.out, model, plots),
                              args.jobs or available_cores(), cost)
     except WorkerError as exc:
         reports = exc.results

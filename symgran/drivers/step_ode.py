@@ -16,6 +16,7 @@ SX graph.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
@@ -37,8 +38,8 @@ class BuiltStep:
     L: object                   # casadi.Function (tau, x, p_full) -> L
     L_values: np.ndarray | None  # the step's L when it is constant (then it is in p_full)
     n_out: int
+    offset: np.ndarray          # the reference state that CVODES's states are taken from
     L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
-    offset: np.ndarray | None = None   # the reference state that CVODES's states are taken from
 
     def run(self, state, P_full):
         """The states at the n_out outputs from ``state`` at tau = 0: (n_out, n_x)."""
@@ -155,12 +156,11 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
         L = ca.Function("L", [tau, x_model, p_full], [ca.substitute(L_tau, zs, x_model - ca.DM(offset))],
                         ["t", "x", "p"], ["L"])
         # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
-        return BuiltStep(integ, L, values, n_out, None if values is not None else L.map(min(n_out, _L_BLOCK)),
-                         offset)
+        return BuiltStep(integ, L, values, n_out, offset,
+                         L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)))
 
     built = remember(model, key, make)
-    return built if values is None else BuiltStep(built.integrator, built.L, values, n_out, built.L_on_grid,
-                                                  built.offset)
+    return built if values is None else dataclasses.replace(built, L_values=values)
 
 
 def remember(model, key, make):
