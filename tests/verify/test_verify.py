@@ -169,7 +169,7 @@ class _Perturbed:
         return wrong
 
 
-def test_the_c_check_holds_each_entry_to_numpy_s_own_rounding_error():
+def test_the_c_check_holds_each_entry_to_numpy_s_own_rounding_error(monkeypatch):
     """The stress rate's Jacobian was held to a fixed 1e-5, which its d/dx needs at the far states
     (numpy 2e-6 off there); now each entry is held to numpy's own rounding error on it (or 1e-9),
     so C 1e-7 off in d/dp or in d/dx fails."""
@@ -187,6 +187,10 @@ def test_the_c_check_holds_each_entry_to_numpy_s_own_rounding_error():
         wrong = check_c_library(m.numpy, _Perturbed(lib, "stress_rate_jac", k, 1e-7), P, n=500)
         assert wrong.status == FAIL and f"stress_rate_jac output {k}" in wrong.where
     assert 1e-7 < C_AGREEMENT["stress_rate_jac"]              # the fixed tolerance would have let both pass
+    from symgran.verify import numerical
+    monkeypatch.setattr(numerical, "extended_long_double", lambda: False)      # the direct comparison
+    for k in (1, 3):
+        assert check_c_library(m.numpy, _Perturbed(lib, "stress_rate_jac", k, 1e-7), P, n=500).status == PASS
 
 
 def test_without_an_extended_long_double_the_c_check_compares_c_with_numpy(monkeypatch):
