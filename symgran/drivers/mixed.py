@@ -28,7 +28,7 @@ import numpy as np
 from ..runtime.model import Model
 from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
 from .compiled_ode import Recorder, on_sx_graph, oracle
-from .step_ode import remember
+from .step_ode import exact_key, remember
 from .strain_path import PathError, _externals, _partial, _step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
@@ -90,9 +90,9 @@ class _Step:
                 Ls = L0 - sigma / 3 * I3                      # same D' and spin, c = sigma (1/s)
                 F0 = F(L0)
                 self._alg[sigma] = F0 + c * sigma * (F(Ls) - F0) + drift   # the branch's affine extension, exact on it
-        self.key = ("mixed", "sx" if externals is None else "compiled", str(ode),
-                    tuple(str(a) for a in self._alg.values()),
-                    tuple(str(a) for _, args, _ in rec.calls for a in args), chunk, tuple(sorted(opts.items())))
+        self.key = ("mixed", "sx" if externals is None else "compiled", tuple(kind for kind, _, _ in rec.calls),
+                    tuple(self._alg), exact_key(ode, *self._alg.values(), *(a for _, args, _ in rec.calls for a in args)),
+                    chunk, tuple(sorted(opts.items())))
         self._model, self._rec, self._ode = model, rec, ode
         self._symbols = (ts, xs, us, ps, ca.vertcat(ps, ca.SX.sym("t_a"), ca.SX.sym("delta"), Lc, tc))
         self._opts, self._dae, self._built = opts, {}, {}

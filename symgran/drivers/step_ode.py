@@ -10,13 +10,15 @@ constant rates of Fig. 3, every cycle of a cyclic path) share one integrator,
 kept in the Model's ``built_steps`` (the last 64).
 
 The ODE is first written with placeholders for the model's functions
-(``compiled_ode.Recorder``), which also makes its cache key small; it is then
+(``compiled_ode.Recorder``), which also makes its cache key small (and exact:
+``exact_key``); it is then
 evaluated on the compiled externals (``compiled_ode.oracle``) or on the model's
 SX graph.
 """
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from dataclasses import dataclass
 
 import casadi as ca
@@ -26,7 +28,7 @@ from ..runtime.casadi_calls import call_into
 from .compiled_ode import Recorder, on_sx_graph, oracle
 from .coupling import L_INDEX
 
-__all__ = ["BuiltStep", "build_step", "remember", "step_dae"]
+__all__ = ["BuiltStep", "build_step", "exact_key", "remember", "step_dae"]
 
 _CACHED_STEPS = 64
 _L_BLOCK = 256                 # outputs per call of the mapped L
@@ -139,8 +141,8 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
     ts = ca.SX.sym("t")                 # L(t) and the coupling see a symbol (they may differentiate in t)
     rec = Recorder(externals)
     ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, zs), L_const)
-    key = ("sx" if externals is None else "compiled", str(ode), str(Lv),
-           tuple(str(a) for _, args, _ in rec.calls for a in args), n_x, n_out, tuple(sorted(options.items())))
+    key = ("sx" if externals is None else "compiled", tuple(kind for kind, _, _ in rec.calls),
+           exact_key(ode, Lv, *(a for _, args, _ in rec.calls for a in args)), n_x, n_out, tuple(sorted(options.items())))
 
     def make():
         in_tau = rec.substitute(ts, ta + tau * dl)
@@ -161,6 +163,17 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
 
     built = remember(model, key, make)
     return built if values is None else dataclasses.replace(built, L_values=values)
+
+
+def exact_key(*expressions):
+    """A key that tells SX expressions apart by every bit of their constants: their serialised graph.
+
+    ``str`` of an SX prints constants to 6 digits, so two couplings with H = 0.05 and
+    0.05000004 would print alike and share a step built for the first.
+    """
+    exprs = [ca.SX(e) for e in expressions]
+    free = ca.symvar(ca.vertcat(*[ca.vec(e) for e in exprs])) if exprs else []
+    return hashlib.sha256(ca.Function("key", free, exprs).serialize().encode()).hexdigest()
 
 
 def remember(model, key, make):

@@ -126,6 +126,44 @@ def test_steps_of_one_structure_share_one_integrator(model, graph):
     assert len(model.built_steps) == 1
 
 
+@pytest.mark.parametrize("graph", ["compiled", "sx"])
+def test_steps_whose_constants_differ_past_six_digits_are_built_apart(model, graph):
+    """The cache key holds every bit of the ODE's constants: str() of an SX prints 6 digits, so a
+    block on H = 0.05000004 reused the integrator built for H = 0.05 (8e-10 off a fresh Model)."""
+    from symgran.runtime import Model
+    steps = [StrainStep(0.05, constant(np.zeros(9)))]
+
+    def run(m, H):
+        return run_strain_path(m, table5_state(), steps, samples=100, graph=graph,
+                               coupling=sliding_block(H, 0.8, 0.01)).x
+
+    model.built_steps.clear()
+    first = run(model, 0.05)
+    again = run(model, 0.05000004)
+    assert len(model.built_steps) == 2
+    assert np.array_equal(again, run(Model("granular"), 0.05000004))
+    assert not np.array_equal(again, first)
+    assert np.array_equal(run(model, 0.05), first) and len(model.built_steps) == 2     # equal ODEs still share
+
+
+def test_mixed_steps_whose_constants_differ_past_six_digits_are_built_apart(model):
+    from symgran.runtime import Model
+    x0 = table5_state(mirror=True)
+
+    g0 = paper.GAMMA_DOT0
+
+    def run(m, rate):            # Fig. 5's ramp, to a final shear rate that prints alike to 6 digits
+        steps = [StrainStep(0.5, ramp(np.zeros(9), paper.simple_shear_L(rate), 0.0, 0.5))]
+        return run_mixed_path(m, x0, steps, held=("T11", "T22", "T33"), samples=50).x
+
+    model.built_steps.clear()
+    first = run(model, g0)
+    again = run(model, g0 * (1 + 4e-7))
+    assert len([k for k in model.built_steps if k[0] == "mixed"]) == 2
+    assert np.array_equal(again, run(Model("granular"), g0 * (1 + 4e-7)))
+    assert not np.array_equal(again, first)
+
+
 def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_parameters(model):
     """Fig. 5's three constant rates share one DAE (L and the held targets are parameters), the ramp
     has its own; a rerun with other parameters and another start builds nothing and gives exactly
