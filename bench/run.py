@@ -236,6 +236,8 @@ def _forget_built_steps(model):
 
 def comparison(model, figures, repeat, hw_rtols):
     rows = []
+    # the same, with no step's ODE compiled into one library (drivers.step_library): what that saves
+    uncompiled = Model(model.name, model.directory, model.det_tol, compile_steps=False)
     with tempfile.TemporaryDirectory() as tmp:
         for fig in figures:
             ref = _symgran_case(model, fig, rtol=REFERENCE_RTOL, atol=1e-14)
@@ -245,14 +247,15 @@ def comparison(model, figures, repeat, hw_rtols):
                 if sym_err <= ACCURACY:
                     break
 
-            def run_symgran(sym_rtol=sym_rtol, graph="auto"):
-                _forget_built_steps(model)
-                curves = getattr(paper, fig)(model, rtol=sym_rtol, graph=graph)
+            def run_symgran(sym_rtol=sym_rtol, graph="auto", m=model):
+                _forget_built_steps(m)
+                curves = getattr(paper, fig)(m, rtol=sym_rtol, graph=graph)
                 paper._write_trajectories(os.path.join(tmp, f"{fig}.csv"), curves, "curve")
             # symgran's runs take a fraction of a second, so a burst of load on this shared machine
             # moves a median of three; nine cost little (the hand-written run takes seconds)
             t_sym = median_time(run_symgran, 3 * repeat)
             t_sym_sx = median_time(lambda: run_symgran(graph="sx"), 3 * repeat)
+            t_sym_uncompiled = median_time(lambda: run_symgran(m=uncompiled), 3 * repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
                 counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
@@ -266,6 +269,7 @@ def comparison(model, figures, repeat, hw_rtols):
                 if err <= ACCURACY:
                     break
             row = {"figure": fig, "symgran_seconds": t_sym, "symgran_sx_seconds": t_sym_sx,
+                   "symgran_uncompiled_steps_seconds": t_sym_uncompiled,
                    "symgran_error": sym_err, "symgran_rtol": sym_rtol,
                    "symgran_default_tolerance_error": default_err}
             if chosen and chosen.get("error") is not None:
@@ -293,6 +297,7 @@ def comparison(model, figures, repeat, hw_rtols):
     if ok:
         rows.append({"figure": "together", "symgran_seconds": sum(r["symgran_seconds"] for r in ok),
                      "symgran_sx_seconds": sum(r["symgran_sx_seconds"] for r in ok),
+                     "symgran_uncompiled_steps_seconds": sum(r["symgran_uncompiled_steps_seconds"] for r in ok),
                      "handwritten_seconds": sum(r["handwritten_seconds"] for r in ok),
                      "ratio": sum(r["handwritten_seconds"] for r in ok) / sum(r["symgran_seconds"] for r in ok),
                      "equal_accuracy": all(r["equal_accuracy"] for r in ok)})
@@ -337,16 +342,18 @@ def print_table(results):
         jobs = f"{r['jobs']} process{'es' if r['jobs'] > 1 else ''}" if "jobs" in r else ""
         print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}  {jobs}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
-    print("   (symgran s: CVODES/IDAS on the compiled graph, as by default; SX s: the same on the SX graph)")
-    print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} {'error':>9s} "
-          f"{'rtol':>7s} {'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
+    print("   (symgran s: CVODES/IDAS on the compiled graph, as by default; SX s: the same on the SX graph;")
+    print("    no lib s: the compiled graph with no step's ODE compiled into one library)")
+    print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'no lib s':>8s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} "
+          f"{'error':>9s} {'rtol':>7s} {'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
     for r in results["comparison"]:
+        times = (f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
+                 f"{_fmt(r.get('symgran_uncompiled_steps_seconds')):>8s} ")
         if "handwritten_failure" in r:
-            print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
-                  f"{_fmt(r['symgran_error']):>9s}  "
+            print(times + f"{_fmt(r['symgran_error']):>9s}  "
                   f"hand-written failed: {r['handwritten_failure'][:60]}")
             continue
-        print(f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
+        print(times +
               f"{_fmt(r.get('symgran_error')):>9s} "
               f"{_fmt(r.get('symgran_rtol'), '.0e'):>7s} {_fmt(r['handwritten_seconds']):>9s} {_fmt(r.get('handwritten_error')):>9s} "
               f"{_fmt(r.get('handwritten_rtol'), '.0e'):>7s} {_fmt(r.get('handwritten_rhs_calls'), 'd'):>7s} "

@@ -35,29 +35,36 @@ def find_compiler(compiler: str | None = None) -> str:
     return cc
 
 
-def compile_source(c_text, stem: str, compiler: str | None = None, key: str | None = None) -> Path:
-    """Path of the shared library built from ``c_text``, once per key, compiler and flags.
+def compile_source(c_text, stem: str, compiler: str | None = None, key: str | None = None, link=(),
+                   cached_only: bool = False) -> Path | None:
+    """Path of the shared library built from ``c_text``, once per key, compiler, flags and ``link``.
 
     ``c_text`` is the C source, or a callable returning it on a cache miss (then
-    ``key``, which must identify the text, is required).
+    ``key``, which must identify the text, is required).  ``link``: libraries to link
+    against (paths), each also searched at run time from its folder.  With
+    ``cached_only``, a library not built before is not built: None.
     """
     cc = find_compiler(compiler)
     if key is None:
         if callable(c_text):
             raise ValueError("compile_source: a callable source needs a key")
         key = c_text
-    digest = hashlib.sha256("\0".join((key, cc, *CFLAGS)).encode()).hexdigest()[:16]
+    link = [str(Path(lib)) for lib in link]
+    digest = hashlib.sha256("\0".join((key, cc, *CFLAGS, *link)).encode()).hexdigest()[:16]
     folder = cache_dir() / f"{stem}_{digest}"
     lib = folder / f"lib{stem}.so"
     if lib.exists():
         return lib
+    if cached_only:
+        return None
     folder.mkdir(parents=True, exist_ok=True)
     # this process's own source and library names, so that concurrent builders never read a
     # half-written file; the finished library is renamed into place atomically
     src = folder / f"{stem}.{os.getpid()}.c"
     src.write_text(c_text() if callable(c_text) else c_text)
     tmp_lib = folder / f"lib{stem}.so.tmp{os.getpid()}"
-    cmd = [cc, *CFLAGS, str(src), "-o", str(tmp_lib), "-lm"]
+    rpaths = [f"-Wl,-rpath,{Path(lib).parent}" for lib in link]
+    cmd = [cc, *CFLAGS, str(src), "-o", str(tmp_lib), *link, *rpaths, "-lm"]
     try:
         import subprocess           # here, not at the top: loading a cached library needs no compiler
         res = subprocess.run(cmd, capture_output=True, text=True)

@@ -27,7 +27,7 @@ import casadi as ca
 
 from ..runtime.casadi_externals import ARGUMENTS, SIZES
 
-__all__ = ["Recorder", "oracle", "on_sx_graph"]
+__all__ = ["Recorder", "mx_call", "oracle", "oracle_functions", "on_sx_graph"]
 
 
 class Recorder:
@@ -83,6 +83,19 @@ def on_sx_graph(model, recorder, ode):
 def oracle(name, recorder: Recorder, t, x, p, ode, z=None, alg=None):
     """The DAE Function (inputs t, x, z, p, u; outputs ode, alg, quad, zero) for CVODES, or with
     algebraic states ``z`` and equations ``alg`` for IDAS."""
+    return mx_call(oracle_functions(name, recorder, t, x, p, ode, z, alg)[0])
+
+
+def mx_call(inner):
+    """``inner`` behind an MX call: CasADi uses a custom Jacobian only through a call."""
+    mx = [ca.MX.sym(inner.name_in(i), inner.sparsity_in(i)) for i in range(inner.n_in())]
+    return ca.Function(inner.name().removesuffix("_compiled"), mx, inner.call(mx), inner.name_in(), inner.name_out())
+
+
+def oracle_functions(name, recorder: Recorder, t, x, p, ode, z=None, alg=None):
+    """(inner, jacobian): the SX DAE Function ``<name>_compiled`` that calls the compiled model
+    functions, with ``jacobian`` = ``jac_<name>_compiled`` (all blocks, assembled by the chain rule)
+    as its custom Jacobian.  ``oracle`` calls it from MX; ``step_library`` compiles both to C."""
     ext = recorder.externals
     placeholders = [y for _, _, y in recorder.calls]
     calls = [(kind, args) for kind, args, _ in recorder.calls]
@@ -132,5 +145,4 @@ def oracle(name, recorder: Recorder, t, x, p, ode, z=None, alg=None):
                            in_names + [f"out_{n}" for n in out_names], block_names)
     inner = ca.Function(inner_name, ins, outs, in_names, out_names,
                         {"custom_jacobian": jacobian, "jac_penalty": 0, "never_inline": True})
-    mx = [ca.MX.sym(n, i.sparsity()) for n, i in zip(in_names, ins)]
-    return ca.Function(name, mx, inner.call(mx), in_names, out_names)
+    return inner, jacobian

@@ -11,9 +11,10 @@ kept in the Model's ``built_steps`` (the last 64).
 
 The ODE is first written with placeholders for the model's functions
 (``compiled_ode.Recorder``), which also makes its cache key small (and exact:
-``exact_key``); it is then
-evaluated on the compiled externals (``compiled_ode.oracle``) or on the model's
-SX graph.
+``exact_key``); it is then evaluated on the compiled externals
+(``compiled_ode.oracle``) or on the model's SX graph.  A structure whose
+integration made many right-hand-side calls has its ODE compiled to C for the
+next runs (``step_library``).
 """
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.casadi_calls import call_into
-from .compiled_ode import Recorder, on_sx_graph, oracle
+from . import step_library
+from .compiled_ode import Recorder, mx_call, on_sx_graph, oracle, oracle_functions
 from .coupling import L_INDEX
 
 __all__ = ["BuiltStep", "build_step", "exact_key", "remember", "step_dae"]
@@ -42,10 +44,14 @@ class BuiltStep:
     n_out: int
     offset: np.ndarray          # the reference state that CVODES's states are taken from
     L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
+    compile: object = None      # compiles the ODE to C for the next runs (``step_library``), or None
 
     def run(self, state, P_full):
         """The states at the n_out outputs from ``state`` at tau = 0: (n_out, n_x)."""
-        return call_into(self.integrator, {"x0": state - self.offset, "p": P_full}, ["xf"])["xf"] + self.offset
+        out, stats = call_into(self.integrator, {"x0": state - self.offset, "p": P_full}, ["xf"], stats=True)
+        if self.compile is not None and stats.get("nfevals", 0) >= step_library.COMPILE_AFTER_RHS_CALLS:
+            self.compile()
+        return out["xf"] + self.offset
 
     def L_values_on_grid(self, x, P_full):
         """L at the n_out outputs tau = 1/n ... 1 with states x (n_out, n_x): (n_out, 9)."""
@@ -122,13 +128,22 @@ def _rates(recorder, step, coupling, stress_names, t, xs, ps, depends, L_const):
     return ode, Lv, values
 
 
-def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
+def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode", in_c=False):
     """One step's ODE in real time t, for tests and for callers with their own integrator: a dae
-    dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x)."""
+    dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x).
+
+    With ``in_c``, the oracle and its Jacobian are compiled to C (``step_library``, cached):
+    a casadi.external named ``<name>_compiled``, as a long step integrates after its first run.
+    """
     rec = Recorder(externals)
     ode, Lv, _ = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, None, None)
     if externals is None:
+        if in_c:
+            raise ValueError("step_dae: in_c needs the compiled externals (externals=None is the SX graph)")
         return {"x": xs, "p": ps, "t": ts, "ode": on_sx_graph(model, rec, ode)}, Lv
+    if in_c:
+        structure = exact_key(ode, Lv, *(a for _, args, _ in rec.calls for a in args))
+        return step_library.compile_oracle(externals, structure, *oracle_functions(name, rec, ts, xs, ps, ode)), Lv
     return oracle(name, rec, ts, xs, ps, ode), Lv
 
 
@@ -141,28 +156,58 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
     ts = ca.SX.sym("t")                 # L(t) and the coupling see a symbol (they may differentiate in t)
     rec = Recorder(externals)
     ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, zs), L_const)
-    key = ("sx" if externals is None else "compiled", tuple(kind for kind, _, _ in rec.calls),
-           exact_key(ode, Lv, *(a for _, args, _ in rec.calls for a in args)), n_x, n_out, tuple(sorted(options.items())))
+    structure = exact_key(ode, Lv, *(a for _, args, _ in rec.calls for a in args))
+    key = ("sx" if externals is None else "compiled", tuple(kind for kind, _, _ in rec.calls), structure, n_x,
+           n_out, tuple(sorted(options.items())))
 
     def make():
         in_tau = rec.substitute(ts, ta + tau * dl)
         ode_tau, L_tau = dl * in_tau(ode), in_tau(Lv)
         p_full = ca.vertcat(ps, ta, dl, L_const)
+        grid = np.arange(1, n_out + 1) / n_out
+        compile_later = None
         if externals is None:
             dae = {"x": zs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
         else:
-            dae = oracle("step_ode", rec, tau, zs, p_full, ode_tau)
-        grid = np.arange(1, n_out + 1) / n_out
+            dae = step_library.load(externals, structure, "step_ode_compiled") if model.compile_steps else None
+            if dae is None:                                                  # not compiled before
+                inner, jacobian = oracle_functions("step_ode", rec, tau, zs, p_full, ode_tau)
+                dae = mx_call(inner)
+                if model.compile_steps:
+                    compile_later = _compile_later(model, key, externals, structure, inner, jacobian, grid,
+                                                   options)
         integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
         x_model = ca.SX.sym("x", n_x)
         L = ca.Function("L", [tau, x_model, p_full], [ca.substitute(L_tau, zs, x_model - ca.DM(offset))],
                         ["t", "x", "p"], ["L"])
         # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
         return BuiltStep(integ, L, values, n_out, offset,
-                         L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)))
+                         L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)), compile=compile_later)
 
     built = remember(model, key, make)
     return built if values is None else dataclasses.replace(built, L_values=values)
+
+
+def _compile_later(model, key, externals, structure, inner, jacobian, grid, options):
+    """What ``BuiltStep.run`` calls after a long integration: compile the oracle to C, once, and put a
+    step integrating it in ``model.built_steps[key]`` for the next runs.  A failed compile warns, and
+    the step stays as it is."""
+    tried = []
+
+    def compile_now():
+        if tried:
+            return
+        tried.append(True)
+        try:
+            compiled = step_library.compile_oracle(externals, structure, inner, jacobian)
+        except RuntimeError as exc:           # CompileError, or CasADi failing to load the library
+            step_library.warn_failed(exc)
+            return
+        built = model.built_steps.get(key)
+        if built is not None:
+            model.built_steps[key] = dataclasses.replace(
+                built, integrator=ca.integrator("step", "cvodes", compiled, 0.0, grid, options), compile=None)
+    return compile_now
 
 
 def exact_key(*expressions):

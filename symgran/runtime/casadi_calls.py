@@ -14,12 +14,13 @@ import numpy as np
 __all__ = ["call_into"]
 
 
-def call_into(fn, inputs: dict, outputs) -> dict:
+def call_into(fn, inputs: dict, outputs, stats: bool = False):
     """Evaluate ``fn`` on the named numpy inputs; return the named dense outputs.
 
     Inputs not named are zero.  Each output comes back as a C-ordered array of
     shape (cols, rows) of its sparsity.  A failed evaluation raises CasADi's
-    RuntimeError, as a plain call does.
+    RuntimeError, as a plain call does.  With ``stats``: (outputs, the call's
+    statistics, e.g. an integrator's ``nfevals``).
     """
     buf, trigger = fn.buffer()
     keep = []
@@ -40,4 +41,4 @@ def call_into(fn, inputs: dict, outputs) -> dict:
         buf.set_res(i, memoryview(out.reshape(-1)))
         results[name] = out
     trigger()
-    return results
+    return (results, buf.stats()) if stats else results

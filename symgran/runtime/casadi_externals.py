@@ -40,8 +40,8 @@ _PARTS_VALUES = ("rhs", "stress", "energetics")
 class CasadiExternals:
     def __init__(self, model):
         import casadi as ca
-        path = str(model.c_library().external_path())
-        self.functions = {n: ca.external(f"{model.name}_{n}", path) for n in EXTERNALS}
+        self.path = model.c_library().external_path()        # the library that step_library links to
+        self.functions = {n: ca.external(f"{model.name}_{n}", str(self.path)) for n in EXTERNALS}
 
     @staticmethod
     def one_point(calls):

@@ -1,0 +1,161 @@
+"""A long step's ODE compiled to C (drivers.step_library): compiled after a long run, the same bits as
+before, loaded from disk by a fresh Model, a failed compile only warns, and its Jacobian is the
+assembled one."""
+import ctypes
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from symgran.codegen import compile as compile_module
+from symgran.codegen.compile import CompileError
+from symgran.drivers import step_library
+from symgran.drivers.coupling import sliding_block
+from symgran.drivers.strain_path import StrainStep, constant, run_strain_path
+from symgran.runtime import Model
+from tests.conftest import table5_state
+from tests.examples.test_compiled_ode import CASES, _jacobians, _points, _relative
+
+STEPS = [StrainStep(0.05, constant(np.zeros(9)))]
+
+
+_USUAL_CACHE = compile_module.cache_dir
+
+
+def _fresh_model(**options):
+    """A Model with no built steps, its kernels and externals loaded from the usual cache (compiled
+    there once for the whole suite), whatever folder ``cache`` points compiles to."""
+    moved, compile_module.cache_dir = compile_module.cache_dir, _USUAL_CACHE
+    try:
+        m = Model("granular", **options)
+        m.casadi_externals()
+    finally:
+        compile_module.cache_dir = moved
+    return m
+
+
+@pytest.fixture
+def cache(monkeypatch, tmp_path):
+    """Compiled oracles go to a folder of this test's own."""
+    monkeypatch.setattr(compile_module, "cache_dir", lambda: tmp_path)
+    return tmp_path
+
+
+def _run(m):
+    return run_strain_path(m, table5_state(), STEPS, samples=100, coupling=sliding_block(0.05, 0.8, 0.01))
+
+
+def _step(m):
+    (built,) = m.built_steps.values()
+    return built
+
+
+def _oracle_class(built):
+    """What CVODES calls: 'External' (the compiled library) or 'SXFunction' (behind an MX call)."""
+    (kind,) = {f.class_name() for f in built.integrator.find_functions() if f.name() == "step_ode_compiled"}
+    return kind
+
+
+def test_a_long_step_is_compiled_after_its_run_and_integrates_the_same_bits(cache, monkeypatch):
+    m, again = _fresh_model(), _fresh_model()
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    first = _run(m)
+    compiled = _step(m)
+    assert compiled.compile is None and list(cache.glob("step_oracle_*/libstep_oracle.so"))
+    assert _oracle_class(compiled) == "External"
+    second = _run(m)
+    assert np.array_equal(second.x, first.x)
+    assert _step(m) is compiled                                       # nothing rebuilt
+
+    def no_compiling(*args):
+        raise AssertionError("a compiled oracle on disk must be loaded, not compiled again")
+
+    monkeypatch.setattr(step_library, "compile_oracle", no_compiling)
+    loaded = _run(again)                                              # another Model: from disk at once
+    assert _step(again).compile is None and _oracle_class(_step(again)) == "External"
+    assert np.array_equal(loaded.x, first.x)
+
+
+def test_a_model_that_does_not_compile_steps_neither_compiles_nor_loads_them(cache, monkeypatch):
+    import pickle
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    _run(_fresh_model())                                              # compiled, on disk
+    m = _fresh_model(compile_steps=False)
+    assert pickle.loads(pickle.dumps(m)).compile_steps is False
+    _run(m)
+    built = _step(m)
+    assert built.compile is None and _oracle_class(built) == "SXFunction"
+    assert len(list(cache.glob("step_oracle_*"))) == 1
+
+
+def test_a_short_step_is_not_compiled(cache):
+    m = _fresh_model()
+    _run(m)                                                           # a few hundred rhs calls
+    assert _step(m).compile is not None and _oracle_class(_step(m)) == "SXFunction"
+    assert not list(cache.glob("step_oracle_*"))
+
+
+def test_a_failed_compile_warns_once_and_keeps_the_step(cache, monkeypatch):
+    m = _fresh_model()
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    calls = []
+
+    def failing(*args):
+        calls.append(args)
+        raise CompileError("no room left on the disk")
+
+    monkeypatch.setattr(step_library, "compile_oracle", failing)
+    with pytest.warns(RuntimeWarning, match="compiling a step's ODE failed.*no room left on the disk"):
+        first = _run(m)
+    kept = _step(m)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        second = _run(m)                                              # not tried again
+    assert len(calls) == 1 and _step(m) is kept
+    assert np.array_equal(first.x, second.x)
+
+
+def _compiled_jacobians(model, step, coupling):
+    nx = 10 + (0 if coupling is None else 3)
+    ts, xs, ps = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", len(model.parameter_names))
+    from symgran.drivers.step_ode import step_dae
+    F, _ = step_dae(model, model.casadi_externals(), step, coupling, ts, xs, ps, in_c=True)
+    J = F.factory("J", ca.dyn_in(), ["ode", "jac:ode:t", "jac:ode:x", "jac:ode:p"])
+    z, u = ca.DM(0, 1), ca.DM(0, 1)
+    return F, lambda t, x, p: J(t, x, z, p, u)
+
+
+@pytest.mark.parametrize("case", ["constant shear", "sliding block"])
+def test_the_compiled_jacobian_is_casadi_ad_of_the_sx_ode(P, cache, case):
+    model = _fresh_model()
+    step, coupling = CASES[case]
+    F, got = _compiled_jacobians(model, step, coupling)
+    (lib,) = cache.glob("step_oracle_*/libstep_oracle.so")
+    assert hasattr(ctypes.CDLL(str(lib)), "jac_ode_compiled")        # CVODES's Jacobian is this C
+    ref = _jacobians(model, None, step, coupling)
+    X, T = _points(coupling)
+    for x, t in zip(X, T):
+        for name, a, b in zip(("ode", "d/dt", "d/dx", "d/dp"), got(t, x, P), ref(t, x, P)):
+            assert _relative(a, b) < 1e-9, (case, name)
+
+
+@pytest.mark.parametrize("case, broken, output", [
+    ("constant shear", ("rhs", 0), 2),            # df/dx, seen in d/dx
+    ("sliding block", ("stress", 0), 2),          # dT/dx, seen in d/dx through the block's T12
+])
+def test_a_wrong_block_compiled_is_caught(P, cache, monkeypatch, case, broken, output):
+    model = _fresh_model()
+    ext = model.casadi_externals()
+    right = ext.blocks
+
+    def wrong(kind, args, shared=None):
+        blocks = right(kind, args, shared)
+        return [b * 1.01 if (kind, k) == broken else b for k, b in enumerate(blocks)]
+
+    monkeypatch.setattr(ext, "blocks", wrong)
+    step, coupling = CASES[case]
+    x, t = _points(coupling)[0][0], 0.5
+    _, got = _compiled_jacobians(model, step, coupling)
+    ref = _jacobians(model, None, step, coupling)(t, x, P)
+    assert _relative(got(t, x, P)[output], ref[output]) > 1e-3
