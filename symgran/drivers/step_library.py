@@ -9,8 +9,8 @@ generator writes the SX Function and its Jacobian (``jac_<name>``, which
 model's externals library, CVODES calls that C directly, with the same
 floating-point operations, so the trajectory is the same to the bit.
 
-A compile takes about 0.4 s, so a step structure is compiled only after one of
-its integrations made ``COMPILE_AFTER_RHS_CALLS`` right-hand-side calls.  The
+A compile takes about 0.4 s, so a step structure is compiled only after its
+integrations made ``COMPILE_AFTER_RHS_CALLS`` right-hand-side calls in all.  The
 library is cached on disk (``codegen.compile``) under the step's exact key
 (``step_ode.exact_key``), the externals library it links to, CasADi's version and
 the source of the modules that build the oracle; a later run in any process
@@ -28,7 +28,7 @@ import casadi as ca
 
 __all__ = ["COMPILE_AFTER_RHS_CALLS", "compile_oracle", "load", "warn_failed"]
 
-COMPILE_AFTER_RHS_CALLS = 10_000      # Fig. 6 makes 41,000; Figs. 1, 3 and 4 a few thousand per step
+COMPILE_AFTER_RHS_CALLS = 10_000      # Fig. 6 makes 41,000 in one run; Figs. 1, 3 and 4 a few thousand
 _STEM = "step_oracle"
 
 

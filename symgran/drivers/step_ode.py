@@ -13,8 +13,8 @@ The ODE is first written with placeholders for the model's functions
 (``compiled_ode.Recorder``), which also makes its cache key small (and exact:
 ``exact_key``); it is then evaluated on the compiled externals
 (``compiled_ode.oracle``) or on the model's SX graph.  A structure whose
-integration made many right-hand-side calls has its ODE compiled to C for the
-next runs (``step_library``).
+runs made many right-hand-side calls has its ODE compiled to C for the next
+runs (``step_library``).
 """
 from __future__ import annotations
 
@@ -44,13 +44,13 @@ class BuiltStep:
     n_out: int
     offset: np.ndarray          # the reference state that CVODES's states are taken from
     L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
-    compile: object = None      # compiles the ODE to C for the next runs (``step_library``), or None
+    after_run: object = None    # told each run's rhs calls; compiles the ODE to C (``_compile_later``)
 
     def run(self, state, P_full):
         """The states at the n_out outputs from ``state`` at tau = 0: (n_out, n_x)."""
         out, stats = call_into(self.integrator, {"x0": state - self.offset, "p": P_full}, ["xf"], stats=True)
-        if self.compile is not None and stats.get("nfevals", 0) >= step_library.COMPILE_AFTER_RHS_CALLS:
-            self.compile()
+        if self.after_run is not None:
+            self.after_run(stats.get("nfevals", 0))
         return out["xf"] + self.offset
 
     def L_values_on_grid(self, x, P_full):
@@ -182,32 +182,35 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
                         ["t", "x", "p"], ["L"])
         # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
         return BuiltStep(integ, L, values, n_out, offset,
-                         L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)), compile=compile_later)
+                         L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)),
+                         after_run=compile_later)
 
     built = remember(model, key, make)
     return built if values is None else dataclasses.replace(built, L_values=values)
 
 
 def _compile_later(model, key, externals, structure, inner, jacobian, grid, options):
-    """What ``BuiltStep.run`` calls after a long integration: compile the oracle to C, once, and put a
-    step integrating it in ``model.built_steps[key]`` for the next runs.  A failed compile warns, and
-    the step stays as it is."""
-    tried = []
+    """``BuiltStep.after_run``: once the runs of this structure have made
+    ``step_library.COMPILE_AFTER_RHS_CALLS`` rhs calls in all (one long run, or the many short
+    runs of a cyclic path or a calibration), compile the oracle to C and put a step integrating it
+    in ``model.built_steps[key]`` for the next runs.  A failed compile warns, once; the step stays."""
+    calls, tried = [0], []
 
-    def compile_now():
-        if tried:
+    def after_run(rhs_calls):
+        calls[0] += rhs_calls
+        if tried or calls[0] < step_library.COMPILE_AFTER_RHS_CALLS:
             return
         tried.append(True)
         try:
             compiled = step_library.compile_oracle(externals, structure, inner, jacobian)
-        except RuntimeError as exc:           # CompileError, or CasADi failing to load the library
+        except (RuntimeError, OSError) as exc:     # CompileError, an unwritable cache, CasADi not loading it
             step_library.warn_failed(exc)
             return
         built = model.built_steps.get(key)
         if built is not None:
             model.built_steps[key] = dataclasses.replace(
-                built, integrator=ca.integrator("step", "cvodes", compiled, 0.0, grid, options), compile=None)
-    return compile_now
+                built, integrator=ca.integrator("step", "cvodes", compiled, 0.0, grid, options), after_run=None)
+    return after_run
 
 
 def exact_key(*expressions):

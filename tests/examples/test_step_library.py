@@ -62,7 +62,7 @@ def test_a_long_step_is_compiled_after_its_run_and_integrates_the_same_bits(cach
     monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
     first = _run(m)
     compiled = _step(m)
-    assert compiled.compile is None and list(cache.glob("step_oracle_*/libstep_oracle.so"))
+    assert compiled.after_run is None and list(cache.glob("step_oracle_*/libstep_oracle.so"))
     assert _oracle_class(compiled) == "External"
     second = _run(m)
     assert np.array_equal(second.x, first.x)
@@ -73,7 +73,7 @@ def test_a_long_step_is_compiled_after_its_run_and_integrates_the_same_bits(cach
 
     monkeypatch.setattr(step_library, "compile_oracle", no_compiling)
     loaded = _run(again)                                              # another Model: from disk at once
-    assert _step(again).compile is None and _oracle_class(_step(again)) == "External"
+    assert _step(again).after_run is None and _oracle_class(_step(again)) == "External"
     assert np.array_equal(loaded.x, first.x)
 
 
@@ -85,15 +85,34 @@ def test_a_model_that_does_not_compile_steps_neither_compiles_nor_loads_them(cac
     assert pickle.loads(pickle.dumps(m)).compile_steps is False
     _run(m)
     built = _step(m)
-    assert built.compile is None and _oracle_class(built) == "SXFunction"
+    assert built.after_run is None and _oracle_class(built) == "SXFunction"
     assert len(list(cache.glob("step_oracle_*"))) == 1
 
 
 def test_a_short_step_is_not_compiled(cache):
     m = _fresh_model()
     _run(m)                                                           # a few hundred rhs calls
-    assert _step(m).compile is not None and _oracle_class(_step(m)) == "SXFunction"
+    assert _step(m).after_run is not None and _oracle_class(_step(m)) == "SXFunction"
     assert not list(cache.glob("step_oracle_*"))
+
+
+def test_short_runs_of_one_structure_add_up_to_a_compile(cache, monkeypatch):
+    """A cyclic path or a calibration runs one structure many times, each run short."""
+    probe = _fresh_model()
+    calls = []
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 10**9)
+    _run(probe)
+    probe_step = _step(probe)
+    object.__setattr__(probe_step, "after_run", calls.append)        # records, compiles nothing
+    _run(probe)
+    (per_run,) = calls
+    assert per_run > 0
+    m = _fresh_model()
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", int(2.5 * per_run))
+    for k in range(3):
+        _run(m)
+        assert _oracle_class(_step(m)) == ("SXFunction" if k < 2 else "External"), k
+    assert _step(m).after_run is None
 
 
 def test_a_failed_compile_warns_once_and_keeps_the_step(cache, monkeypatch):
