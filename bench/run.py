@@ -51,6 +51,18 @@ def median_time(fn, repeat, number=1):
     return statistics.median(times)
 
 
+def interleaved_median_times(fns, repeat):
+    """Median time of each of ``fns`` over ``repeat`` rounds, each round running every one once:
+    a burst of load then hits all of them alike, not the block of one (s)."""
+    times = [[] for _ in fns]
+    for _ in range(repeat):
+        for k, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t)
+    return [statistics.median(ts) for ts in times]
+
+
 def sample_inputs(model, n, seed=0):
     rng = np.random.default_rng(seed)
     x = np.tile(paper.table5_state(mirror=True), (n, 1))
@@ -253,9 +265,8 @@ def comparison(model, figures, repeat, hw_rtols):
                 paper._write_trajectories(os.path.join(tmp, f"{fig}.csv"), curves, "curve")
             # symgran's runs take a fraction of a second, so a burst of load on this shared machine
             # moves a median of three; nine cost little (the hand-written run takes seconds)
-            t_sym = median_time(run_symgran, 3 * repeat)
-            t_sym_sx = median_time(lambda: run_symgran(graph="sx"), 3 * repeat)
-            t_sym_uncompiled = median_time(lambda: run_symgran(m=uncompiled), 3 * repeat)
+            t_sym, t_sym_sx, t_sym_uncompiled = interleaved_median_times(
+                [run_symgran, lambda: run_symgran(graph="sx"), lambda: run_symgran(m=uncompiled)], 3 * repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
                 counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
