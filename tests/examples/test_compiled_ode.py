@@ -53,6 +53,17 @@ def _jacobians(model, externals, step, coupling):
     return lambda t, x, p: J(t, x, z, p, u)
 
 
+def break_block(monkeypatch, ext, broken):
+    """Make the compiled Jacobian block ``broken`` = (function, argument index) 1 % off."""
+    right = ext.blocks
+
+    def wrong(kind, args, shared=None):
+        blocks = right(kind, args, shared)
+        return [b * 1.01 if (kind, k) == broken else b for k, b in enumerate(blocks)]
+
+    monkeypatch.setattr(ext, "blocks", wrong)
+
+
 def _relative(a, b):
     """Largest |a - b| over the largest |b| of the same row (rows are states of different units)."""
     a, b = np.atleast_2d(np.array(a)), np.atleast_2d(np.array(b))
@@ -64,7 +75,11 @@ def _relative(a, b):
 def test_the_assembled_jacobian_is_casadi_ad_of_the_sx_ode(model, P, case):
     step, coupling = CASES[case]
     ref = _jacobians(model, None, step, coupling)
-    got = _jacobians(model, model.casadi_externals(), step, coupling)
+    assert_same_jacobians(_jacobians(model, model.casadi_externals(), step, coupling), ref, coupling, P, case)
+
+
+def assert_same_jacobians(got, ref, coupling, P, case):
+    """(ode, d/dt, d/dx, d/dp) of ``got`` within 1e-9 of ``ref`` at a few states."""
     X, T = _points(coupling)
     for x, t in zip(X, T):
         for name, a, b in zip(("ode", "d/dt", "d/dx", "d/dp"), got(t, x, P), ref(t, x, P)):
@@ -81,13 +96,7 @@ def test_the_assembled_jacobian_is_casadi_ad_of_the_sx_ode(model, P, case):
 def test_a_wrong_block_is_caught(model, P, monkeypatch, case, broken, output):
     """The same comparison fails when one compiled Jacobian block is off by 1 %."""
     ext = model.casadi_externals()
-    right = ext.blocks
-
-    def wrong(kind, args, shared=None):
-        blocks = right(kind, args, shared)
-        return [b * 1.01 if (kind, k) == broken else b for k, b in enumerate(blocks)]
-
-    monkeypatch.setattr(ext, "blocks", wrong)
+    break_block(monkeypatch, ext, broken)
     step, coupling = CASES[case]
     x, t = _points(coupling)[0][0], 0.5
     got = _jacobians(model, ext, step, coupling)(t, x, P)
@@ -298,13 +307,7 @@ def test_the_mixed_dae_jacobian_is_casadi_ad_of_the_sx_dae(model, P, held):
 
 def test_a_wrong_stress_rate_block_is_caught(model, P, monkeypatch):
     ext = model.casadi_externals()
-    right = ext.blocks
-
-    def wrong(kind, args, shared=None):
-        blocks = right(kind, args, shared)
-        return [b * 1.01 if (kind, k) == ("stress_rate", 0) else b for k, b in enumerate(blocks)]
-
-    monkeypatch.setattr(ext, "blocks", wrong)
+    break_block(monkeypatch, ext, ("stress_rate", 0))
     step = StrainStep(1.0, constant([0, 1e-3, 0, 0, 0, 0, 0, 0, 0]))
     # without the drift term, whose dT/dx would hide a wrong d(Tdot)/dx
     ref, got = _mixed_step(model, None, ("T22",), step, 0.0), _mixed_step(model, ext, ("T22",), step, 0.0)

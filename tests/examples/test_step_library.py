@@ -15,7 +15,8 @@ from symgran.drivers.coupling import sliding_block
 from symgran.drivers.strain_path import StrainStep, constant, run_strain_path
 from symgran.runtime import Model
 from tests.conftest import table5_state
-from tests.examples.test_compiled_ode import CASES, _jacobians, _points, _relative
+from tests.examples.test_compiled_ode import (CASES, _jacobians, _points, _relative, assert_same_jacobians,
+                                              break_block)
 
 STEPS = [StrainStep(0.05, constant(np.zeros(9)))]
 
@@ -152,11 +153,7 @@ def test_the_compiled_jacobian_is_casadi_ad_of_the_sx_ode(P, cache, case):
     F, got = _compiled_jacobians(model, step, coupling)
     (lib,) = cache.glob("step_oracle_*/libstep_oracle.so")
     assert hasattr(ctypes.CDLL(str(lib)), "jac_ode_compiled")        # CVODES's Jacobian is this C
-    ref = _jacobians(model, None, step, coupling)
-    X, T = _points(coupling)
-    for x, t in zip(X, T):
-        for name, a, b in zip(("ode", "d/dt", "d/dx", "d/dp"), got(t, x, P), ref(t, x, P)):
-            assert _relative(a, b) < 1e-9, (case, name)
+    assert_same_jacobians(got, _jacobians(model, None, step, coupling), coupling, P, case)
 
 
 @pytest.mark.parametrize("case, broken, output", [
@@ -165,14 +162,7 @@ def test_the_compiled_jacobian_is_casadi_ad_of_the_sx_ode(P, cache, case):
 ])
 def test_a_wrong_block_compiled_is_caught(P, cache, monkeypatch, case, broken, output):
     model = _fresh_model()
-    ext = model.casadi_externals()
-    right = ext.blocks
-
-    def wrong(kind, args, shared=None):
-        blocks = right(kind, args, shared)
-        return [b * 1.01 if (kind, k) == broken else b for k, b in enumerate(blocks)]
-
-    monkeypatch.setattr(ext, "blocks", wrong)
+    break_block(monkeypatch, model.casadi_externals(), broken)
     step, coupling = CASES[case]
     x, t = _points(coupling)[0][0], 0.5
     _, got = _compiled_jacobians(model, step, coupling)
