@@ -55,9 +55,17 @@ def _library(externals, structure_key: str, name: str, text=None):
 
 def load(externals, structure_key: str, name: str):
     """The compiled oracle ``name`` of the structure as a casadi.external, or None if it was never
-    compiled."""
+    compiled, or if its library does not load (a damaged cache: said, and the step runs without)."""
     path = _library(externals, structure_key, name)
-    return None if path is None else ca.external(name, str(path))
+    if path is None:
+        return None
+    try:
+        return ca.external(name, str(path))
+    except RuntimeError as exc:
+        warnings.warn(f"symgran: the compiled step {path} does not load, so the step runs on CasADi's virtual "
+                      f"machine (delete the file to compile it again): {str(exc).splitlines()[-1]}",
+                      RuntimeWarning, stacklevel=2)
+        return None
 
 
 def compile_oracle(externals, structure_key: str, inner, jacobian):

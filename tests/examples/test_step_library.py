@@ -90,6 +90,23 @@ def test_a_model_that_does_not_compile_steps_neither_compiles_nor_loads_them(cac
     assert len(list(cache.glob("step_oracle_*"))) == 1
 
 
+def test_a_damaged_library_on_disk_is_said_and_the_step_runs_without_it(cache, monkeypatch):
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    first = _run(_fresh_model())
+    (lib,) = cache.glob("step_oracle_*/libstep_oracle.so")
+    lib.write_bytes(lib.read_bytes()[:200])                           # truncated
+    m = _fresh_model()
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        again = _run(m)
+    messages = [str(w.message) for w in said]
+    assert len(messages) == 2, messages
+    assert "libstep_oracle.so does not load" in messages[0]           # at the build
+    assert "compiling a step's ODE failed" in messages[1]             # after the run: the same file
+    assert _oracle_class(_step(m)) == "SXFunction"
+    assert np.array_equal(again.x, first.x)
+
+
 def test_a_short_step_is_not_compiled(cache):
     m = _fresh_model()
     _run(m)                                                           # a few hundred rhs calls
