@@ -63,9 +63,19 @@ def load(externals, structure_key: str, name: str):
         return ca.external(name, str(path))
     except RuntimeError as exc:
         warnings.warn(f"symgran: the compiled step {path} does not load, so the step runs on CasADi's virtual "
-                      f"machine (delete the file to compile it again): {str(exc).splitlines()[-1]}",
+                      f"machine (delete the file to compile it again): {_why_not_loaded(path, exc)}",
                       RuntimeWarning, stacklevel=2)
         return None
+
+
+def _why_not_loaded(path, exc):
+    """The loader's own reason (CasADi's message lists every folder it tried, the real one among them)."""
+    import ctypes
+    try:
+        ctypes.CDLL(str(path))
+    except OSError as os_error:
+        return str(os_error)
+    return str(exc).splitlines()[0]
 
 
 def compile_oracle(externals, structure_key: str, inner, jacobian):
@@ -84,7 +94,11 @@ def compile_oracle(externals, structure_key: str, inner, jacobian):
         with tempfile.TemporaryDirectory() as tmp:
             return Path(cg.generate(tmp + os.sep)).read_text()
 
-    return ca.external(inner.name(), str(_library(externals, structure_key, inner.name(), text)))
+    path = _library(externals, structure_key, inner.name(), text)
+    try:
+        return ca.external(inner.name(), str(path))
+    except RuntimeError as exc:
+        raise RuntimeError(f"{path} does not load: {_why_not_loaded(path, exc)}") from exc
 
 
 def warn_failed(exc):

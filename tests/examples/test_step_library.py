@@ -1,6 +1,6 @@
 """A long step's ODE compiled to C (drivers.step_library): compiled after a long run, the same bits as
-before, loaded from disk by a fresh Model, a failed compile only warns, and its Jacobian is the
-assembled one."""
+before, loaded from disk by a fresh Model, a failed compile or a damaged library only warns, and
+its Jacobian is the assembled one."""
 import ctypes
 import warnings
 
@@ -101,8 +101,12 @@ def test_a_damaged_library_on_disk_is_said_and_the_step_runs_without_it(cache, m
         again = _run(m)
     messages = [str(w.message) for w in said]
     assert len(messages) == 2, messages
-    assert "libstep_oracle.so does not load" in messages[0]           # at the build
+    assert "libstep_oracle.so does not load" in messages[0]           # at the build, with the loader's reason
+    with pytest.raises(OSError) as why:
+        ctypes.CDLL(str(lib))
+    assert messages[0].endswith(f": {why.value}"), messages[0]        # not the last folder CasADi tried
     assert "compiling a step's ODE failed" in messages[1]             # after the run: the same file
+    assert messages[1].endswith(f"libstep_oracle.so does not load: {why.value}"), messages[1]
     assert _oracle_class(_step(m)) == "SXFunction"
     assert np.array_equal(again.x, first.x)
 
