@@ -15,7 +15,8 @@ import os
 import shutil
 from pathlib import Path
 
-__all__ = ["CompileError", "cache_dir", "compile_source", "compile_functions", "find_compiler", "CFLAGS"]
+__all__ = ["CompileError", "cache_dir", "casadi_c_text", "compile_source", "compile_functions", "find_compiler",
+           "CFLAGS"]
 
 CFLAGS = ("-O3", "-fPIC", "-shared")
 
@@ -77,18 +78,22 @@ def compile_source(c_text, stem: str, compiler: str | None = None, key: str | No
     return lib
 
 
+def casadi_c_text(functions, file_name: str) -> str:
+    """The C that CasADi's code generator writes for ``functions`` (casadi.Functions, in order)."""
+    import tempfile
+
+    import casadi as ca
+    cg = ca.CodeGenerator(file_name, {"with_header": False})
+    for f in functions:
+        cg.add(f)
+    with tempfile.TemporaryDirectory() as tmp:
+        return Path(cg.generate(tmp + os.sep)).read_text()
+
+
 def compile_functions(functions: dict, source_hash: str, model: str, compiler: str | None = None) -> dict:
     """casadi.external versions of ``functions`` (name -> casadi.Function), via CasADi's code generator."""
     import casadi as ca
     names = sorted(functions)
-
-    def text():
-        cg = ca.CodeGenerator(f"{model}_gen.c", {"with_header": False})
-        for n in names:
-            cg.add(functions[n])
-        import tempfile
-        with tempfile.TemporaryDirectory() as tmp:
-            return Path(cg.generate(tmp + os.sep)).read_text()
-
-    lib = compile_source(text, f"{model}_casadi", compiler, key=f"{source_hash}|casadi {ca.__version__}|{','.join(names)}")
+    lib = compile_source(lambda: casadi_c_text([functions[n] for n in names], f"{model}_gen.c"), f"{model}_casadi",
+                         compiler, key=f"{source_hash}|casadi {ca.__version__}|{','.join(names)}")
     return {n: ca.external(n, str(lib)) for n in names}

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import os
 import warnings
 from pathlib import Path
 
@@ -86,15 +85,8 @@ def compile_oracle(externals, structure_key: str, inner, jacobian):
         raise ValueError(f"the Jacobian of {inner.name()!r} must be named 'jac_{inner.name()}', not "
                          f"{jacobian.name()!r} (casadi.external looks it up by that name)")
 
-    def text():
-        import tempfile
-        cg = ca.CodeGenerator(f"{_STEM}.c", {"with_header": False})
-        cg.add(inner)
-        cg.add(jacobian)
-        with tempfile.TemporaryDirectory() as tmp:
-            return Path(cg.generate(tmp + os.sep)).read_text()
-
-    path = _library(externals, structure_key, inner.name(), text)
+    from ..codegen.compile import casadi_c_text
+    path = _library(externals, structure_key, inner.name(), lambda: casadi_c_text([inner, jacobian], f"{_STEM}.c"))
     try:
         return ca.external(inner.name(), str(path))
     except RuntimeError as exc:

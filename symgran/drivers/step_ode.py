@@ -142,8 +142,8 @@ def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode", in_c=Fals
             raise ValueError("step_dae: in_c needs the compiled externals (externals=None is the SX graph)")
         return {"x": xs, "p": ps, "t": ts, "ode": on_sx_graph(model, rec, ode)}, Lv
     if in_c:
-        structure = exact_key(ode, Lv, *(a for _, args, _ in rec.calls for a in args))
-        return step_library.compile_oracle(externals, structure, *oracle_functions(name, rec, ts, xs, ps, ode)), Lv
+        return step_library.compile_oracle(externals, _structure(rec, ode, Lv),
+                                           *oracle_functions(name, rec, ts, xs, ps, ode)), Lv
     return oracle(name, rec, ts, xs, ps, ode), Lv
 
 
@@ -156,7 +156,7 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
     ts = ca.SX.sym("t")                 # L(t) and the coupling see a symbol (they may differentiate in t)
     rec = Recorder(externals)
     ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, zs), L_const)
-    structure = exact_key(ode, Lv, *(a for _, args, _ in rec.calls for a in args))
+    structure = _structure(rec, ode, Lv)
     key = ("sx" if externals is None else "compiled", tuple(kind for kind, _, _ in rec.calls), structure, n_x,
            n_out, tuple(sorted(options.items())))
 
@@ -211,6 +211,11 @@ def _compile_later(model, key, externals, structure, inner, jacobian, grid, opti
             model.built_steps[key] = dataclasses.replace(
                 built, integrator=ca.integrator("step", "cvodes", compiled, 0.0, grid, options), after_run=None)
     return after_run
+
+
+def _structure(recorder, ode, Lv):
+    """The exact key of an ODE written through ``recorder``: it, its L and the recorded arguments."""
+    return exact_key(ode, Lv, *(a for _, args, _ in recorder.calls for a in args))
 
 
 def exact_key(*expressions):

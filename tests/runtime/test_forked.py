@@ -8,7 +8,8 @@ import pytest
 from symgran.runtime import forked
 from symgran.runtime.forked import WorkerError, run_shared, split
 
-needs_fork = pytest.mark.skipif(not forked.fork_is_safe(), reason="tasks are forked on Linux only")
+needs_fork = pytest.mark.skipif(not forked.fork_is_safe(), reason="tasks are forked on Linux only; elsewhere they run one after another "
+                                "(test_serial_without_fork_gives_the_same_results)")
 
 
 def test_split_balances_the_cost_and_keeps_task_order():

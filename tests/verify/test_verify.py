@@ -176,7 +176,8 @@ def test_the_c_check_holds_each_entry_to_numpy_s_own_rounding_error(monkeypatch)
     from symgran.runtime import Model
     from symgran.verify.numerical import C_AGREEMENT, check_c_library, extended_long_double
     if not extended_long_double():
-        pytest.skip("numpy's longdouble is double here: the check compares C with numpy directly")
+        pytest.skip("numpy's longdouble is double here, so there is no reference: the check compares C with "
+                    "numpy directly (test_without_an_extended_long_double_the_c_check_compares_c_with_numpy)")
     m = Model("granular")
     lib, P = m.c_library(), m.parameters()
     right = check_c_library(m.numpy, lib, P, n=500)
