@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -31,6 +32,7 @@ import handwritten as hw  # noqa: E402
 
 from symgran import Model  # noqa: E402
 from symgran.codegen.compile import CompileError, compile_functions  # noqa: E402
+from symgran.drivers import step_library  # noqa: E402
 from symgran.examples import paper  # noqa: E402
 from symgran.integrate.material_point import material_point_update  # noqa: E402
 from symgran.runtime.forked import available_cores  # noqa: E402
@@ -49,6 +51,15 @@ def median_time(fn, repeat, number=1):
             fn()
         times.append((time.perf_counter() - t) / number)
     return statistics.median(times)
+
+
+def warm_up(fn):
+    """Run ``fn`` until what it builds is compiled and cached ("compiled code cached"): a structure's
+    step library is compiled once its runs made ``COMPILE_AFTER_RHS_CALLS`` rhs calls, each build (a
+    fresh Model, a new process) counting ``BUILD_COUNTS_AS_RHS_CALLS``, so this many runs are enough
+    for every structure a run builds."""
+    for _ in range(math.ceil(step_library.COMPILE_AFTER_RHS_CALLS / step_library.BUILD_COUNTS_AS_RHS_CALLS)):
+        fn()
 
 
 def interleaved_median_times(fns, repeat):
@@ -168,8 +179,11 @@ def end_to_end(repeat, figures, process_figure="all"):
     with tempfile.TemporaryDirectory() as tmp:
         for plots in (False, True):
             for fig in figures:
-                t = median_time(lambda: paper.run_figure(fig, tmp, plots=plots), repeat)
-                rows.append({"figure": fig, "plots": plots, "seconds": t})
+                def run(fig=fig, plots=plots):
+                    paper.run_figure(fig, tmp, plots=plots)
+                if not plots:
+                    warm_up(run)
+                rows.append({"figure": fig, "plots": plots, "seconds": median_time(run, repeat)})
             rows.append({"figure": "all", "plots": plots,
                          "seconds": sum(r["seconds"] for r in rows if r["plots"] == plots and r["figure"] != "all")})
         # as on a user's machine, Python caches bytecode (this one sets PYTHONDONTWRITEBYTECODE, which
@@ -182,7 +196,7 @@ def end_to_end(repeat, figures, process_figure="all"):
 
                 def process(cmd=cmd):
                     subprocess.run(cmd, check=True, capture_output=True, env=env_bytecode)
-                process()
+                warm_up(process)
                 t = median_time(process, repeat)
                 rows.append({"figure": f"symgran paper {process_figure} (process)", "plots": plots,
                              "jobs": min(jobs or available_cores(), len(paper.FIGURES) if process_figure == "all" else 1),
@@ -263,6 +277,7 @@ def comparison(model, figures, repeat, hw_rtols):
                 _forget_built_steps(m)
                 curves = getattr(paper, fig)(m, rtol=sym_rtol, graph=graph)
                 paper._write_trajectories(os.path.join(tmp, f"{fig}.csv"), curves, "curve")
+            warm_up(run_symgran)
             # symgran's runs take a fraction of a second, so a burst of load on this shared machine
             # moves a median of three; nine cost little (the hand-written run takes seconds)
             t_sym, t_sym_sx, t_sym_uncompiled = interleaved_median_times(

@@ -44,7 +44,7 @@ class BuiltStep:
     n_out: int
     offset: np.ndarray          # the reference state that CVODES's states are taken from
     L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
-    after_run: object = None    # told each run's rhs calls; compiles the ODE to C (``_compile_later``)
+    after_run: object = None    # told each run's rhs calls; compiles the ODE to C (``step_library.CompileAfterUse``)
 
     def run(self, state, P_full):
         """The states at the n_out outputs from ``state`` at tau = 0: (n_out, n_x)."""
@@ -191,26 +191,17 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
 
 def _compile_later(model, key, externals, structure, inner, jacobian, grid, options):
     """``BuiltStep.after_run``: once the runs of this structure have made
-    ``step_library.COMPILE_AFTER_RHS_CALLS`` rhs calls in all (one long run, or the many short
-    runs of a cyclic path or a calibration), compile the oracle to C and put a step integrating it
-    in ``model.built_steps[key]`` for the next runs.  A failed compile warns, once; the step stays."""
-    calls, tried = [0], []
-
-    def after_run(rhs_calls):
-        calls[0] += rhs_calls
-        if tried or calls[0] < step_library.COMPILE_AFTER_RHS_CALLS:
-            return
-        tried.append(True)
-        try:
-            compiled = step_library.compile_oracle(externals, structure, inner, jacobian)
-        except (RuntimeError, OSError) as exc:     # CompileError, an unwritable cache, CasADi not loading it
-            step_library.warn_failed(exc)
-            return
+    ``step_library.COMPILE_AFTER_RHS_CALLS`` rhs calls in all (one long run, the many short runs of
+    a cyclic path or a calibration, or runs in earlier processes), compile the oracle to C and put a
+    step integrating it in ``model.built_steps[key]`` for the next runs.  A failed compile warns,
+    once; the step stays."""
+    def use(compiled):
         built = model.built_steps.get(key)
         if built is not None:
             model.built_steps[key] = dataclasses.replace(
                 built, integrator=ca.integrator("step", "cvodes", compiled, 0.0, grid, options), after_run=None)
-    return after_run
+
+    return step_library.CompileAfterUse(externals, structure, inner, jacobian, use)
 
 
 def _structure(recorder, ode, Lv):

@@ -150,10 +150,10 @@ FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"),
            "fig5": (fig5, "curve"), "fig6": (fig6, "curve")}
 
 # Seconds per figure in one process (without plots, added by the plot, matplotlib's import of about
-# 0.2 s not counted), as measured here: the weights by which `symgran paper all` shares the figures
-# between processes.
-FIGURE_SECONDS = {"fig1": (0.05, 0.2), "fig2": (0.008, 0.2), "fig3": (0.03, 0.2), "fig4": (0.04, 0.21),
-                  "fig5": (0.2, 0.15), "fig6": (0.26, 0.36)}
+# 0.2 s not counted), as measured here with the step libraries compiled and cached: the weights by
+# which `symgran paper all` shares the figures between processes.
+FIGURE_SECONDS = {"fig1": (0.047, 0.2), "fig2": (0.006, 0.2), "fig3": (0.027, 0.2), "fig4": (0.025, 0.21),
+                  "fig5": (0.13, 0.15), "fig6": (0.24, 0.36)}
 
 
 def load_shared(model: Model):

@@ -173,11 +173,15 @@ def test_mixed_steps_whose_constants_differ_past_six_digits_are_built_apart(mode
     assert not np.array_equal(again, first)
 
 
-def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_parameters(model):
+def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_parameters(model, monkeypatch):
     """Fig. 5's three constant rates share one DAE (L and the held targets are parameters), the ramp
     has its own; a rerun with other parameters and another start builds nothing and gives exactly
     what a fresh Model gives."""
+    from symgran.drivers import step_library
     from symgran.runtime import Model
+    # no compile between the runs (the counts on disk may be near one) replaces the integrators
+    # whose reuse is checked; compiling is tested in test_step_library
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 10**9)
     model.built_steps.clear()
     paper.fig5(model, samples=400)
     mixed = [v for k, v in model.built_steps.items() if k[0] == "mixed"]

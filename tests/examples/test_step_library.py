@@ -1,7 +1,9 @@
-"""A long step's ODE compiled to C (drivers.step_library): compiled after a long run, the same bits as
-before, loaded from disk by a fresh Model, a failed compile or a damaged library only warns, and
-its Jacobian is the assembled one."""
+"""A long step's ODE compiled to C (drivers.step_library): compiled after a long run, or after short
+runs in this process and earlier ones, the same bits as before, loaded from disk by a fresh Model, a
+failed compile or a damaged library only warns, and its Jacobian is the assembled one; the same for
+the DAEs of mixed control on IDAS."""
 import ctypes
+import shutil
 import warnings
 
 import casadi as ca
@@ -118,8 +120,8 @@ def test_a_short_step_is_not_compiled(cache):
     assert not list(cache.glob("step_oracle_*"))
 
 
-def test_short_runs_of_one_structure_add_up_to_a_compile(cache, monkeypatch):
-    """A cyclic path or a calibration runs one structure many times, each run short."""
+def _calls_per_run(cache, monkeypatch):
+    """The rhs calls of one ``_run``, measured on a probe whose own runs are then forgotten."""
     probe = _fresh_model()
     calls = []
     monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 10**9)
@@ -129,12 +131,48 @@ def test_short_runs_of_one_structure_add_up_to_a_compile(cache, monkeypatch):
     _run(probe)
     (per_run,) = calls
     assert per_run > 0
+    shutil.rmtree(cache / "step_call_counts")                        # the probe's own runs do not count
+    return per_run
+
+
+def test_short_runs_of_one_structure_add_up_to_a_compile(cache, monkeypatch):
+    """A cyclic path or a calibration runs one structure many times, each run short."""
+    per_run = _calls_per_run(cache, monkeypatch)
     m = _fresh_model()
-    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", int(2.5 * per_run))
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS",
+                        step_library.BUILD_COUNTS_AS_RHS_CALLS + int(2.5 * per_run))
     for k in range(3):
         _run(m)
         assert _oracle_class(_step(m)) == ("SXFunction" if k < 2 else "External"), k
     assert _step(m).after_run is None
+
+
+def test_runs_in_earlier_processes_count_towards_a_compile(cache, monkeypatch):
+    """Each fresh Model stands for a process: it builds the oracle again (which counts) and runs once;
+    the calls add up in the count on disk, so the second compiles and the third loads."""
+    per_run = _calls_per_run(cache, monkeypatch)
+    one_process = step_library.BUILD_COUNTS_AS_RHS_CALLS + per_run
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", int(1.5 * one_process))
+    first = _fresh_model()
+    reference = _run(first)
+    assert _oracle_class(_step(first)) == "SXFunction" and not list(cache.glob("step_oracle_*"))
+    (count,) = (cache / "step_call_counts").iterdir()
+    assert int(count.read_text()) == one_process
+    second = _fresh_model()
+    again = _run(second)
+    assert _oracle_class(_step(second)) == "External" and np.array_equal(again.x, reference.x)
+    third = _fresh_model()
+    _run(third)
+    assert _step(third).after_run is None and _oracle_class(_step(third)) == "External"
+
+
+def test_without_a_writable_count_the_calls_of_this_process_still_add_up(cache, monkeypatch):
+    (cache / "step_call_counts").write_text("a file where the count folder would be")
+    assert step_library._add_to_count(cache / "step_call_counts" / "key", 5) is None
+    m = _fresh_model()
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", step_library.BUILD_COUNTS_AS_RHS_CALLS + 1)
+    _run(m)
+    assert _oracle_class(_step(m)) == "External"
 
 
 def test_a_failed_compile_warns_once_and_keeps_the_step(cache, monkeypatch):
@@ -189,3 +227,47 @@ def test_a_wrong_block_compiled_is_caught(P, cache, monkeypatch, case, broken, o
     _, got = _compiled_jacobians(model, step, coupling)
     ref = _jacobians(model, None, step, coupling)(t, x, P)
     assert _relative(got(t, x, P)[output], ref[output]) > 1e-3
+
+
+def _mixed_run(m):
+    from symgran.drivers.mixed import run_mixed_path
+    from symgran.drivers.strain_path import ramp
+    from symgran.examples import paper
+    steps = [StrainStep(0.5, ramp(np.zeros(9), paper.simple_shear_L(paper.GAMMA_DOT0), 0.0, 0.5))]
+    return run_mixed_path(m, table5_state(mirror=True), steps, held=("T11", "T22", "T33"), samples=50)
+
+
+def _mixed_oracles(m):
+    """What IDAS calls on each branch built: 'External' (the compiled library) or 'MXFunction'."""
+    return {sigma: dae.class_name() for form in m.built_steps.values() for sigma, dae in form._dae.items()}
+
+
+def test_a_mixed_dae_is_compiled_after_its_runs_loaded_by_a_fresh_model_and_integrates_the_same_bits(
+        cache, monkeypatch):
+    reference = _mixed_run(_fresh_model(compile_steps=False))
+    m = _fresh_model()
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    first = _mixed_run(m)                                     # compiled after its first IDAS call
+    assert set(_mixed_oracles(m).values()) == {"External"}, _mixed_oracles(m)
+    assert np.array_equal(first.x, reference.x) and np.array_equal(first.t, reference.t)
+    assert np.array_equal(_mixed_run(m).x, reference.x)       # on the compiled DAE throughout
+
+    def no_compiling(*args):
+        raise AssertionError("a compiled DAE on disk must be loaded, not compiled again")
+
+    monkeypatch.setattr(step_library, "compile_oracle", no_compiling)
+    fresh = _fresh_model()
+    loaded = _mixed_run(fresh)
+    assert set(_mixed_oracles(fresh).values()) == {"External"}
+    assert not any(form._compile_later for form in fresh.built_steps.values())
+    assert np.array_equal(loaded.x, reference.x)
+    off = _fresh_model(compile_steps=False)
+    _mixed_run(off)
+    assert set(_mixed_oracles(off).values()) == {"MXFunction"}
+
+
+def test_a_short_mixed_run_is_not_compiled(cache):
+    m = _fresh_model()
+    _mixed_run(m)
+    assert set(_mixed_oracles(m).values()) == {"MXFunction"}
+    assert not list(cache.glob("step_oracle_*"))
