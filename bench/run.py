@@ -264,8 +264,13 @@ def comparison(model, figures, repeat, hw_rtols):
     rows = []
     # the same, with no step's ODE compiled into one library (drivers.step_library): what that saves
     uncompiled = Model(model.name, model.directory, model.det_tol, compile_steps=False)
+    # the same, with the compiled steps on CasADi's CVODES, not the C driver (drivers.native_cvode)
+    casadi_cvodes = Model(model.name, model.directory, model.det_tol, native_steps=False)
     with tempfile.TemporaryDirectory() as tmp:
         for fig in figures:
+            # first compile what the figure's runs compile, so that the errors below are those of the
+            # runs timed (a compiled step runs on the C driver, whose steps differ from CasADi's)
+            warm_up(lambda: (_forget_built_steps(model), _symgran_case(model, fig)))
             ref = _symgran_case(model, fig, rtol=REFERENCE_RTOL, atol=1e-14)
             default_err = max(_error(v, ref[k]) for k, v in _symgran_case(model, fig).items())
             for sym_rtol in hw_rtols + [1e-10, 3e-11]:   # symgran too at the loosest tolerance accurate enough
@@ -280,8 +285,9 @@ def comparison(model, figures, repeat, hw_rtols):
             warm_up(run_symgran)
             # symgran's runs take a fraction of a second, so a burst of load on this shared machine
             # moves a median of three; nine cost little (the hand-written run takes seconds)
-            t_sym, t_sym_sx, t_sym_uncompiled = interleaved_median_times(
-                [run_symgran, lambda: run_symgran(graph="sx"), lambda: run_symgran(m=uncompiled)], 3 * repeat)
+            t_sym, t_sym_sx, t_sym_uncompiled, t_sym_cvodes = interleaved_median_times(
+                [run_symgran, lambda: run_symgran(graph="sx"), lambda: run_symgran(m=uncompiled),
+                 lambda: run_symgran(m=casadi_cvodes)], 3 * repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
                 counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
@@ -296,6 +302,7 @@ def comparison(model, figures, repeat, hw_rtols):
                     break
             row = {"figure": fig, "symgran_seconds": t_sym, "symgran_sx_seconds": t_sym_sx,
                    "symgran_uncompiled_steps_seconds": t_sym_uncompiled,
+                   "symgran_casadi_cvodes_seconds": t_sym_cvodes,
                    "symgran_error": sym_err, "symgran_rtol": sym_rtol,
                    "symgran_default_tolerance_error": default_err}
             if chosen and chosen.get("error") is not None:
@@ -324,6 +331,7 @@ def comparison(model, figures, repeat, hw_rtols):
         rows.append({"figure": "together", "symgran_seconds": sum(r["symgran_seconds"] for r in ok),
                      "symgran_sx_seconds": sum(r["symgran_sx_seconds"] for r in ok),
                      "symgran_uncompiled_steps_seconds": sum(r["symgran_uncompiled_steps_seconds"] for r in ok),
+                     "symgran_casadi_cvodes_seconds": sum(r["symgran_casadi_cvodes_seconds"] for r in ok),
                      "handwritten_seconds": sum(r["handwritten_seconds"] for r in ok),
                      "ratio": sum(r["handwritten_seconds"] for r in ok) / sum(r["symgran_seconds"] for r in ok),
                      "equal_accuracy": all(r["equal_accuracy"] for r in ok)})
@@ -369,12 +377,14 @@ def print_table(results):
         print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}  {jobs}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
     print("   (symgran s: CVODES/IDAS on the compiled graph, as by default; SX s: the same on the SX graph;")
-    print("    no lib s: the compiled graph with no step's ODE compiled into one library)")
-    print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'no lib s':>8s} {'error':>9s} {'rtol':>7s} {'hand s':>9s} "
-          f"{'error':>9s} {'rtol':>7s} {'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
+    print("    no lib s: the compiled graph with no step's ODE compiled into one library;")
+    print("    CVODES s: the compiled steps on CasADi's CVODES instead of symgran's C driver of CVODE)")
+    print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'no lib s':>8s} {'CVODES s':>8s} {'error':>9s} {'rtol':>7s} "
+          f"{'hand s':>9s} {'error':>9s} {'rtol':>7s} {'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
     for r in results["comparison"]:
         times = (f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
-                 f"{_fmt(r.get('symgran_uncompiled_steps_seconds')):>8s} ")
+                 f"{_fmt(r.get('symgran_uncompiled_steps_seconds')):>8s} "
+                 f"{_fmt(r.get('symgran_casadi_cvodes_seconds')):>8s} ")
         if "handwritten_failure" in r:
             print(times + f"{_fmt(r['symgran_error']):>9s}  "
                   f"hand-written failed: {r['handwritten_failure'][:60]}")

@@ -32,7 +32,8 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["BUILD_COUNTS_AS_RHS_CALLS", "COMPILE_AFTER_RHS_CALLS", "CompileAfterUse", "compile_oracle", "load", "warn_failed"]
+__all__ = ["BUILD_COUNTS_AS_RHS_CALLS", "COMPILE_AFTER_RHS_CALLS", "CompileAfterUse", "cached", "compile_oracle", "load",
+           "warn_failed"]
 
 COMPILE_AFTER_RHS_CALLS = 10_000      # Fig. 6 makes 41,000 in one run; Figs. 1, 3, 4 and 5 a few thousand
 # Building a structure's SX oracle, in a process that found no library to load, costs 3 ms (a CVODES
@@ -66,10 +67,15 @@ def _key(externals, structure_key, name):
     return f"{structure_key}|{name}|{externals.path}|casadi {ca.__version__}|{_builders_hash()}"
 
 
+def cached(externals, structure_key: str, name: str):
+    """The path of the structure's library of ``name`` when one was compiled, else None."""
+    return _library(externals, structure_key, name)
+
+
 def load(externals, structure_key: str, name: str):
     """The compiled oracle ``name`` of the structure as a casadi.external, or None if it was never
     compiled, or if its library does not load (a damaged cache: said, and the step runs without)."""
-    path = _library(externals, structure_key, name)
+    path = cached(externals, structure_key, name)
     if path is None:
         return None
     try:

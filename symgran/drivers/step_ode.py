@@ -14,7 +14,8 @@ The ODE is first written with placeholders for the model's functions
 ``exact_key``); it is then evaluated on the compiled externals
 (``compiled_ode.oracle``) or on the model's SX graph.  A structure whose
 runs made many right-hand-side calls has its ODE compiled to C for the next
-runs (``step_library``).
+runs (``step_library``), and a compiled step runs on symgran's C driver of
+CVODE (``native_cvode``) rather than CasADi's integrator.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.casadi_calls import call_into
-from . import step_library
+from . import native_cvode, step_library
 from .compiled_ode import Recorder, mx_call, on_sx_graph, oracle, oracle_functions
 from .coupling import L_INDEX
 
@@ -45,9 +46,17 @@ class BuiltStep:
     offset: np.ndarray          # the reference state that CVODES's states are taken from
     L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
     after_run: object = None    # told each run's rhs calls; compiles the ODE to C (``step_library.CompileAfterUse``)
+    native: object = None       # native_cvode.NativeStep on the compiled ODE: run instead of ``integrator`` (None)
 
     def run(self, state, P_full):
         """The states at the n_out outputs from ``state`` at tau = 0: (n_out, n_x)."""
+        if self.native is not None:
+            try:
+                return self.native(state - self.offset, P_full) + self.offset
+            except native_cvode.NativeStepError as exc:
+                t_a, delta = P_full[-11], P_full[-10]        # p_full = [P, t_a, delta, L (9)]
+                raise RuntimeError(f"{exc} (t = {t_a + exc.tau * delta!r}, after {len(exc.outputs)} of "
+                                   f"{self.n_out} outputs)") from exc
         out, stats = call_into(self.integrator, {"x0": state - self.offset, "p": P_full}, ["xf"], stats=True)
         if self.after_run is not None:
             self.after_run(stats.get("nfevals", 0))
@@ -165,7 +174,7 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
         ode_tau, L_tau = dl * in_tau(ode), in_tau(Lv)
         p_full = ca.vertcat(ps, ta, dl, L_const)
         grid = np.arange(1, n_out + 1) / n_out
-        compile_later = None
+        compile_later = native = None
         if externals is None:
             dae = {"x": zs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
         else:
@@ -175,33 +184,47 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
                 dae = mx_call(inner)
                 if model.compile_steps:
                     compile_later = _compile_later(model, key, externals, structure, inner, jacobian, grid,
-                                                   options)
-        integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
+                                                   n_x, options)
+            else:
+                native = _native(model, externals, structure, n_x, n_out, options)
+        # CasADi's integrator only where the C driver does not run the step (it costs 1-7 ms to build)
+        integ = None if native is not None else ca.integrator("step", "cvodes", dae, 0.0, grid, options)
         x_model = ca.SX.sym("x", n_x)
         L = ca.Function("L", [tau, x_model, p_full], [ca.substitute(L_tau, zs, x_model - ca.DM(offset))],
                         ["t", "x", "p"], ["L"])
         # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
         return BuiltStep(integ, L, values, n_out, offset,
                          L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)),
-                         after_run=compile_later)
+                         after_run=compile_later, native=native)
 
     built = remember(model, key, make)
     return built if values is None else dataclasses.replace(built, L_values=values)
 
 
-def _compile_later(model, key, externals, structure, inner, jacobian, grid, options):
+def _compile_later(model, key, externals, structure, inner, jacobian, grid, n_x, options):
     """``BuiltStep.after_run``: once the runs of this structure have made
     ``step_library.COMPILE_AFTER_RHS_CALLS`` rhs calls in all (one long run, the many short runs of
     a cyclic path or a calibration, or runs in earlier processes), compile the oracle to C and put a
-    step integrating it in ``model.built_steps[key]`` for the next runs.  A failed compile warns,
-    once; the step stays."""
+    step integrating it (by the C driver, else CasADi's integrator) in ``model.built_steps[key]`` for
+    the next runs.  A failed compile warns, once; the step stays."""
     def use(compiled):
         built = model.built_steps.get(key)
-        if built is not None:
-            model.built_steps[key] = dataclasses.replace(
-                built, integrator=ca.integrator("step", "cvodes", compiled, 0.0, grid, options), after_run=None)
+        if built is None:
+            return
+        native = _native(model, externals, structure, n_x, len(grid), options)
+        integ = None if native is not None else ca.integrator("step", "cvodes", compiled, 0.0, grid, options)
+        model.built_steps[key] = dataclasses.replace(built, integrator=integ, after_run=None, native=native)
 
     return step_library.CompileAfterUse(externals, structure, inner, jacobian, use)
+
+
+def _native(model, externals, structure, n_x, n_out, options):
+    """The C driver of CVODE on the structure's compiled library (``native_cvode``), or None: when the
+    Model asks for CasADi's integrator (``native_steps=False``) or the driver is not available."""
+    if not model.native_steps:
+        return None
+    library = step_library.cached(externals, structure, "step_ode_compiled")
+    return None if library is None else native_cvode.native_step(library, "step_ode_compiled", n_x, n_out, options)
 
 
 def _structure(recorder, ode, Lv):

@@ -136,10 +136,14 @@ def test_steps_of_one_structure_share_one_integrator(model, graph):
 
 
 @pytest.mark.parametrize("graph", ["compiled", "sx"])
-def test_steps_whose_constants_differ_past_six_digits_are_built_apart(model, graph):
+def test_steps_whose_constants_differ_past_six_digits_are_built_apart(model, graph, monkeypatch):
     """The cache key holds every bit of the ODE's constants: str() of an SX prints 6 digits, so a
     block on H = 0.05000004 reused the integrator built for H = 0.05 (8e-10 off a fresh Model)."""
+    from symgran.drivers import step_library
     from symgran.runtime import Model
+    # no compile between the runs (the counts on disk may be near one) moves a step from CasADi's
+    # integrator to the C driver, whose bits differ; compiling is tested in test_step_library
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 10**9)
     steps = [StrainStep(0.05, constant(np.zeros(9)))]
 
     def run(m, H):

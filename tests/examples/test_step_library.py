@@ -55,29 +55,53 @@ def _step(m):
 
 
 def _oracle_class(built):
-    """What CVODES calls: 'External' (the compiled library) or 'SXFunction' (behind an MX call)."""
+    """What integrates the step: 'native' (the C driver of CVODE on the compiled library), or what
+    CasADi's CVODES calls: 'External' (the compiled library) or 'SXFunction' (behind an MX call)."""
+    if built.native is not None:
+        assert built.integrator is None
+        return "native"
     (kind,) = {f.class_name() for f in built.integrator.find_functions() if f.name() == "step_ode_compiled"}
     return kind
 
 
-def test_a_long_step_is_compiled_after_its_run_and_integrates_the_same_bits(cache, monkeypatch):
+def _no_compiling(*args):
+    raise AssertionError("a compiled oracle on disk must be loaded, not compiled again")
+
+
+def _assert_close(a, b, rel):
+    """Trajectories a and b agree to ``rel`` of each state's largest size."""
+    err = np.max(np.abs(a.x - b.x), axis=0) / np.maximum(np.max(np.abs(b.x), axis=0), 1e-300)
+    assert np.all(err <= rel), err
+
+
+def test_a_long_step_is_compiled_after_its_run_and_then_runs_on_the_c_driver(cache, monkeypatch):
     m, again = _fresh_model(), _fresh_model()
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    first = _run(m)                                                   # on CasADi's CVODES, the SX oracle
+    compiled = _step(m)
+    assert compiled.after_run is None and list(cache.glob("step_oracle_*/libstep_oracle.so"))
+    assert _oracle_class(compiled) == "native"
+    second = _run(m)
+    _assert_close(second, first, 1e-7)                                # both at rtol 1e-10
+    assert _step(m) is compiled                                       # nothing rebuilt
+    monkeypatch.setattr(step_library, "compile_oracle", _no_compiling)
+    loaded = _run(again)                                              # another Model: from disk at once
+    assert _step(again).after_run is None and _oracle_class(_step(again)) == "native"
+    assert np.array_equal(loaded.x, second.x)                         # the same C, the same bits
+
+
+def test_on_casadis_integrator_a_compiled_step_integrates_the_same_bits(cache, monkeypatch):
+    import pickle
+    m, again = _fresh_model(native_steps=False), _fresh_model(native_steps=False)
+    assert pickle.loads(pickle.dumps(m)).native_steps is False
     monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
     first = _run(m)
     compiled = _step(m)
-    assert compiled.after_run is None and list(cache.glob("step_oracle_*/libstep_oracle.so"))
-    assert _oracle_class(compiled) == "External"
-    second = _run(m)
-    assert np.array_equal(second.x, first.x)
-    assert _step(m) is compiled                                       # nothing rebuilt
-
-    def no_compiling(*args):
-        raise AssertionError("a compiled oracle on disk must be loaded, not compiled again")
-
-    monkeypatch.setattr(step_library, "compile_oracle", no_compiling)
-    loaded = _run(again)                                              # another Model: from disk at once
-    assert _step(again).after_run is None and _oracle_class(_step(again)) == "External"
-    assert np.array_equal(loaded.x, first.x)
+    assert compiled.after_run is None and _oracle_class(compiled) == "External"
+    assert np.array_equal(_run(m).x, first.x)                         # the same floating-point operations
+    monkeypatch.setattr(step_library, "compile_oracle", _no_compiling)
+    loaded = _run(again)
+    assert _oracle_class(_step(again)) == "External" and np.array_equal(loaded.x, first.x)
 
 
 def test_a_model_that_does_not_compile_steps_neither_compiles_nor_loads_them(cache, monkeypatch):
@@ -96,7 +120,9 @@ def test_a_damaged_library_on_disk_is_said_and_the_step_runs_without_it(cache, m
     monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
     first = _run(_fresh_model())
     (lib,) = cache.glob("step_oracle_*/libstep_oracle.so")
-    lib.write_bytes(lib.read_bytes()[:200])                           # truncated
+    damaged = lib.with_name("damaged")
+    damaged.write_bytes(lib.read_bytes()[:200])                       # truncated, as a later process finds it
+    damaged.replace(lib)
     m = _fresh_model()
     with warnings.catch_warnings(record=True) as said:
         warnings.simplefilter("always")
@@ -143,7 +169,7 @@ def test_short_runs_of_one_structure_add_up_to_a_compile(cache, monkeypatch):
                         step_library.BUILD_COUNTS_AS_RHS_CALLS + int(2.5 * per_run))
     for k in range(3):
         _run(m)
-        assert _oracle_class(_step(m)) == ("SXFunction" if k < 2 else "External"), k
+        assert _oracle_class(_step(m)) == ("SXFunction" if k < 2 else "native"), k
     assert _step(m).after_run is None
 
 
@@ -160,10 +186,10 @@ def test_runs_in_earlier_processes_count_towards_a_compile(cache, monkeypatch):
     assert int(count.read_text()) == one_process
     second = _fresh_model()
     again = _run(second)
-    assert _oracle_class(_step(second)) == "External" and np.array_equal(again.x, reference.x)
+    assert _oracle_class(_step(second)) == "native" and np.array_equal(again.x, reference.x)
     third = _fresh_model()
     _run(third)
-    assert _step(third).after_run is None and _oracle_class(_step(third)) == "External"
+    assert _step(third).after_run is None and _oracle_class(_step(third)) == "native"
 
 
 def test_without_a_writable_count_the_calls_of_this_process_still_add_up(cache, monkeypatch):
@@ -172,7 +198,7 @@ def test_without_a_writable_count_the_calls_of_this_process_still_add_up(cache, 
     m = _fresh_model()
     monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", step_library.BUILD_COUNTS_AS_RHS_CALLS + 1)
     _run(m)
-    assert _oracle_class(_step(m)) == "External"
+    assert _oracle_class(_step(m)) == "native"
 
 
 def test_a_failed_compile_warns_once_and_keeps_the_step(cache, monkeypatch):
@@ -252,10 +278,7 @@ def test_a_mixed_dae_is_compiled_after_its_runs_loaded_by_a_fresh_model_and_inte
     assert np.array_equal(first.x, reference.x) and np.array_equal(first.t, reference.t)
     assert np.array_equal(_mixed_run(m).x, reference.x)       # on the compiled DAE throughout
 
-    def no_compiling(*args):
-        raise AssertionError("a compiled DAE on disk must be loaded, not compiled again")
-
-    monkeypatch.setattr(step_library, "compile_oracle", no_compiling)
+    monkeypatch.setattr(step_library, "compile_oracle", _no_compiling)
     fresh = _fresh_model()
     loaded = _mixed_run(fresh)
     assert set(_mixed_oracles(fresh).values()) == {"External"}
@@ -271,3 +294,75 @@ def test_a_short_mixed_run_is_not_compiled(cache):
     _mixed_run(m)
     assert set(_mixed_oracles(m).values()) == {"MXFunction"}
     assert not list(cache.glob("step_oracle_*"))
+
+
+# -- the C driver of CVODE (drivers.native_cvode) on the compiled library ------------------------------
+
+def _case_run(m, case, **options):
+    step, coupling = CASES[case]
+    return run_strain_path(m, table5_state(), [step], samples=200, coupling=coupling, **options)
+
+
+@pytest.mark.parametrize("case", ["constant shear", "ramp", "fig1 dilatation L(t)", "sliding block"])
+def test_the_c_driver_agrees_with_casadis_integrator_on_the_same_library(cache, monkeypatch, case):
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    _case_run(_fresh_model(), case)                                   # compiles the step's library
+    native, casadi = _fresh_model(), _fresh_model(native_steps=False)
+    a, b = _case_run(native, case), _case_run(casadi, case)
+    assert _oracle_class(_step(native)) == "native" and _oracle_class(_step(casadi)) == "External"
+    _assert_close(a, b, 1e-7)                                         # both at rtol 1e-10
+    stats = _step(native).native.last_stats
+    assert stats["outputs"] == 200 and 0 < stats["jacobians"] < stats["steps"] < stats["rhs_calls"], stats
+    loose = _case_run(_fresh_model(), case, rtol=1e-4, atol=1e-6)    # the bound above can fail
+    with pytest.raises(AssertionError):
+        _assert_close(loose, b, 1e-7)
+
+
+def test_a_failed_c_driver_run_says_when_and_keeps_the_history(cache, monkeypatch):
+    from symgran.drivers import PathError
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    steps = [StrainStep(0.05, constant(np.zeros(9)), "first"), StrainStep(0.05, constant(np.zeros(9)), "second")]
+    block = sliding_block(0.05, 0.8, 0.01)
+    run_strain_path(_fresh_model(), table5_state(), steps[:1], samples=100, coupling=block)   # compiles
+    m = _fresh_model()
+    with pytest.raises(PathError) as failed:
+        run_strain_path(m, table5_state(), steps, samples=100, coupling=block, max_num_steps=3)
+    message = str(failed.value)
+    assert "integration failed in step 0 (first) after t = 0.0" in message, message
+    assert "CV_TOO_MUCH_WORK" in message and "(t = " in message and "after 0 of 50 outputs" in message, message
+    assert _oracle_class(_step(m)) == "native"
+    assert len(failed.value.partial.t) == 1                           # the start: all that was computed
+
+
+def test_without_the_c_driver_compiled_steps_run_on_casadis_integrator_and_say_so_once(cache, monkeypatch):
+    from symgran.drivers import native_cvode
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    reference = _run(_fresh_model(native_steps=False))
+    _run(_fresh_model(native_steps=False))                            # compiled: the library is on disk
+    monkeypatch.setattr(native_cvode, "_driver", lambda: "no C compiler found (set CC)")
+    monkeypatch.setattr(native_cvode, "_SAID", [])
+    m = _fresh_model()
+    with pytest.warns(RuntimeWarning, match="C driver of CVODE is not available.*no C compiler found"):
+        first = _run(m)
+    assert _oracle_class(_step(m)) == "External" and np.array_equal(first.x, reference.x)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _run(_fresh_model())                                          # said once
+
+
+def test_the_c_driver_runs_only_the_options_it_sets(tmp_path):
+    from symgran.drivers import native_cvode
+    assert native_cvode.native_step(tmp_path / "unused.so", "f", 13, 10, {"reltol": 1e-8, "max_order": 2}) is None
+
+
+def test_the_c_driver_is_used_only_with_the_casadi_release_whose_sundials_it_declares(monkeypatch):
+    import casadi as ca
+
+    from symgran.drivers import native_cvode
+    native_cvode._driver.cache_clear()
+    monkeypatch.setattr(ca, "__version__", "3.9.0")
+    try:
+        reason = native_cvode._driver()
+    finally:
+        native_cvode._driver.cache_clear()
+    assert isinstance(reason, str) and "this is CasADi 3.9.0" in reason, reason
