@@ -152,8 +152,8 @@ FIGURES = {"fig1": (fig1, "a1"), "fig2": (fig2, "b_c"), "fig3": (fig3, "curve"),
 # Seconds per figure in one process (without plots, added by the plot, matplotlib's import of about
 # 0.2 s not counted), as measured here with the step libraries compiled and cached: the weights by
 # which `symgran paper all` shares the figures between processes.
-FIGURE_SECONDS = {"fig1": (0.047, 0.2), "fig2": (0.006, 0.2), "fig3": (0.027, 0.2), "fig4": (0.025, 0.21),
-                  "fig5": (0.13, 0.15), "fig6": (0.24, 0.36)}
+FIGURE_SECONDS = {"fig1": (0.057, 0.2), "fig2": (0.007, 0.2), "fig3": (0.034, 0.2), "fig4": (0.038, 0.21),
+                  "fig5": (0.137, 0.15), "fig6": (0.172, 0.36)}
 
 
 def load_shared(model: Model):
