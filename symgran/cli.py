@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import sys
@@ -90,6 +91,10 @@ def _paper(args) -> int:
         print(f"symgran paper: error: {exc}", file=sys.stderr)
         return 2
     load_shared(model)
+    # what is loaded now lives until the process ends: out of the collector's sight (CPython's
+    # gc.freeze, meant for this, before a fork), the workers' collections and the exit skip it,
+    # 0.04 s of the 0.5 s process
+    gc.freeze()
     cost = {f: s + (p if plots else 0.0) for f, (s, p) in FIGURE_SECONDS.items()}
     try:
         reports = run_shared(figs, lambda fig: _paper_figure(fig, args.out, model, plots),

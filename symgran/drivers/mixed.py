@@ -121,15 +121,15 @@ class _Step:
         """The branch's oracle on the compiled externals: its C library when one was compiled before,
         else the MX call of the SX oracle, compiled once its runs made enough residual calls."""
         name = f"mixed_{_BRANCH_NAMES[sigma]}"
-        compile_steps = self._model.compile_steps
+        if not self._model.compile_steps:
+            return mx_call(oracle_functions(name, rec, tau, xs, p_full, ode, us, alg)[0])
         structure = exact_key(self._ode, self._alg[sigma], *(a for _, args, _ in self._rec.calls for a in args))
-        loaded = step_library.load(rec.externals, structure, f"{name}_compiled") if compile_steps else None
+        loaded = step_library.load(rec.externals, structure, f"{name}_compiled")
         if loaded is not None:
             return loaded
         inner, jacobian = oracle_functions(name, rec, tau, xs, p_full, ode, us, alg)
-        if compile_steps:
-            self._compile_later[sigma] = step_library.CompileAfterUse(
-                rec.externals, structure, inner, jacobian, lambda compiled: self._use_compiled(sigma, compiled))
+        self._compile_later[sigma] = step_library.CompileAfterUse(
+            rec.externals, structure, inner, jacobian, lambda compiled: self._use_compiled(sigma, compiled))
         return mx_call(inner)
 
     def _use_compiled(self, sigma, compiled):
