@@ -97,7 +97,12 @@ def native_step(library: Path, name: str, n_x: int, n_out: int, options: dict):
             warnings.warn(f"symgran: the C driver of CVODE is not available, so compiled steps run on CasADi's "
                           f"integrator: {run}", RuntimeWarning, stacklevel=3)
         return None
-    return NativeStep(run, ctypes.CDLL(str(library)), name, n_x, n_out, options)
+    try:
+        return NativeStep(run, ctypes.CDLL(str(library)), name, n_x, n_out, options)
+    except (OSError, AttributeError) as exc:          # does not load, or lacks one of the oracle's functions
+        warnings.warn(f"symgran: the C driver of CVODE cannot use {library}, so CasADi's integrator runs that "
+                      f"step: {exc}", RuntimeWarning, stacklevel=3)
+        return None
 
 
 class NativeStep:
@@ -110,6 +115,10 @@ class NativeStep:
         self._run, self._library = run, library          # the library stays loaded while this lives (__del__)
         self._fns = [ctypes.cast(getattr(library, f), ctypes.c_void_p) for f in
                      (name, f"{name}_work", f"jac_{name}", f"jac_{name}_work", f"jac_{name}_sparsity_out")]
+        sparsity_in = getattr(library, f"{name}_sparsity_in")
+        sparsity_in.restype = ctypes.POINTER(ctypes.c_longlong)
+        sparsity_in.argtypes = [ctypes.c_longlong]
+        (self.n_p,) = [sparsity_in(3)[0]]               # inputs t, x, z, p, u: the rows of p
         self.n_x, self.n_out = int(n_x), int(n_out)
         self.rtol, self.atol = float(options.get("reltol", 1e-6)), float(options.get("abstol", 1e-8))
         self.max_num_steps = int(options.get("max_num_steps", 10000))
@@ -124,8 +133,9 @@ class NativeStep:
     def __call__(self, z0, p_full):
         z0 = np.ascontiguousarray(z0, dtype=float)
         p_full = np.ascontiguousarray(p_full, dtype=float)
-        if z0.shape != (self.n_x,):
-            raise ValueError(f"native step: x0 has shape {z0.shape}, expected ({self.n_x},)")
+        if z0.shape != (self.n_x,) or p_full.shape != (self.n_p,):
+            raise ValueError(f"native step: x0 and p have shapes {z0.shape} and {p_full.shape}, expected "
+                             f"({self.n_x},) and ({self.n_p},)")
         out = np.empty((self.n_out, self.n_x))
         stats = np.zeros(5, dtype=np.int64)
         tau = ctypes.c_double(0.0)

@@ -6,8 +6,10 @@ machines cost more than the C inside: in Fig. 6, 2.2 us per right-hand side
 for 0.5 us of C, and 11 us per Jacobian for about 2.3 us.  CasADi's code
 generator writes the SX Function and its Jacobian (``jac_<name>``, which
 ``casadi.external`` finds beside it) as C; compiled and linked against the
-model's externals library, CVODES calls that C directly, with the same
-floating-point operations, so the trajectory is the same to the bit.
+model's externals library, CasADi's CVODES calls that C directly, with the same
+floating-point operations, so the trajectory is the same to the bit.  By default
+symgran's C driver of CVODE integrates it instead (``native_cvode``), with no
+CasADi layer at all.
 
 A compile takes about 0.4 s, so a structure is compiled only after its
 integrations made ``COMPILE_AFTER_RHS_CALLS`` right-hand-side calls in all
@@ -15,8 +17,8 @@ integrations made ``COMPILE_AFTER_RHS_CALLS`` right-hand-side calls in all
 ``BUILD_COUNTS_AS_RHS_CALLS`` more, counted in this process and, in a file beside
 the libraries, in earlier ones: one long run (Fig. 6: compiled after its first
 run), the many short runs of a cyclic path or a calibration, or a path that every
-process runs again (the steps of Figs. 1, 3, 4 and 5: compiled by the second or
-third process that runs them).  The library is cached on disk (``codegen.compile``)
+process runs again (the steps of Figs. 1, 3, 4 and 5: compiled by the second to
+fourth process that runs them).  The library is cached on disk (``codegen.compile``)
 under the structure's exact key (``step_ode.exact_key``), the externals library
 it links to, CasADi's version and the source of the modules that build the
 oracle; a later build in any process loads it without building the SX oracle.

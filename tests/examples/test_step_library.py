@@ -366,3 +366,19 @@ def test_the_c_driver_is_used_only_with_the_casadi_release_whose_sundials_it_dec
     finally:
         native_cvode._driver.cache_clear()
     assert isinstance(reason, str) and "this is CasADi 3.9.0" in reason, reason
+
+
+def test_the_c_driver_checks_its_inputs_and_the_library(cache, monkeypatch):
+    from symgran.drivers import native_cvode
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    _run(_fresh_model())
+    m = _fresh_model()
+    _run(m)
+    native = _step(m).native
+    n_p = len(m.parameter_names) + 11                                # P, t_a, delta, L (9)
+    with pytest.raises(ValueError, match=rf"x0 and p have shapes \(13,\) and \({n_p - 1},\), expected "
+                                         rf"\(13,\) and \({n_p},\)"):
+        native(np.zeros(13), np.zeros(n_p - 1))
+    (lib,) = cache.glob("step_oracle_*/libstep_oracle.so")
+    with pytest.warns(RuntimeWarning, match="cannot use .*libstep_oracle.so.*undefined symbol: no_such_step"):
+        assert native_cvode.native_step(lib, "no_such_step", 13, 10, {"reltol": 1e-8}) is None
