@@ -10,7 +10,9 @@
  * is the LU factorisation of I - gamma J with J evaluated when CVODE asks for it (a
  * modified Newton, as CVODE's dense solver does), and GMRES, given J v from the same J,
  * converges in one iteration.  Only the scalar tolerances, the maximum number of steps
- * per output and the output grid are set; the rest are CVODE's defaults (BDF up to order 5).
+ * per output, the output grid and the stop time tau = 1 are set (CVODE never evaluates the
+ * step's ODE past its end, where the next step's L may hold); the rest are CVODE's defaults
+ * (BDF up to order 5).
  */
 #include <math.h>
 #include <stdlib.h>
@@ -35,6 +37,7 @@ extern int CVodeInit(void *mem, CVRhsFn f, realtype t0, N_Vector y0);
 extern int CVodeSStolerances(void *mem, realtype rtol, realtype atol);
 extern int CVodeSetUserData(void *mem, void *data);
 extern int CVodeSetMaxNumSteps(void *mem, long mxsteps);
+extern int CVodeSetStopTime(void *mem, realtype tstop);
 extern int CVodeSetErrHandlerFn(void *mem, CVErrHandlerFn f, void *data);
 extern int CVSpgmr(void *mem, int pretype, int maxl);
 extern int CVSpilsSetPreconditioner(void *mem, CVSpilsPrecSetupFn pset, CVSpilsPrecSolveFn psolve);
@@ -234,7 +237,7 @@ int symgran_cvode_run(casadi_fn f, casadi_work_fn f_work, casadi_fn jac, casadi_
     y = N_VMake_Serial(n, y_data);
     mem = CVodeCreate(CV_BDF, CV_NEWTON);
     if (!y || !mem || CVodeInit(mem, rhs, 0.0, y) || CVodeSStolerances(mem, rtol, atol) ||
-        CVodeSetUserData(mem, &o) || CVodeSetMaxNumSteps(mem, max_steps) ||
+        CVodeSetUserData(mem, &o) || CVodeSetMaxNumSteps(mem, max_steps) || CVodeSetStopTime(mem, 1.0) ||
         CVodeSetErrHandlerFn(mem, silent, NULL) || CVSpgmr(mem, PREC_LEFT, GMRES_MAXL) ||
         CVSpilsSetPreconditioner(mem, psetup, psolve) || CVSpilsSetJacTimesVecFn(mem, jtimes)) {
         flag = SETUP_FAILED;
