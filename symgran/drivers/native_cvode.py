@@ -118,7 +118,7 @@ class NativeStep:
         sparsity_in = getattr(library, f"{name}_sparsity_in")
         sparsity_in.restype = ctypes.POINTER(ctypes.c_longlong)
         sparsity_in.argtypes = [ctypes.c_longlong]
-        (self.n_p,) = [sparsity_in(3)[0]]               # inputs t, x, z, p, u: the rows of p
+        self.n_p = int(sparsity_in(3)[0])               # inputs t, x, z, p, u: the rows of p
         self.n_x, self.n_out = int(n_x), int(n_out)
         self.rtol, self.atol = float(options.get("reltol", 1e-6)), float(options.get("abstol", 1e-8))
         self.max_num_steps = int(options.get("max_num_steps", 10000))

@@ -350,9 +350,13 @@ def test_without_the_c_driver_compiled_steps_run_on_casadis_integrator_and_say_s
         _run(_fresh_model())                                          # said once
 
 
-def test_the_c_driver_runs_only_the_options_it_sets(tmp_path):
+def test_the_c_driver_runs_only_the_options_it_sets(cache, monkeypatch):
     from symgran.drivers import native_cvode
-    assert native_cvode.native_step(tmp_path / "unused.so", "f", 13, 10, {"reltol": 1e-8, "max_order": 2}) is None
+    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 1)
+    _run(_fresh_model())
+    (lib,) = cache.glob("step_oracle_*/libstep_oracle.so")
+    assert native_cvode.native_step(lib, "step_ode_compiled", 13, 10, {"reltol": 1e-8}) is not None
+    assert native_cvode.native_step(lib, "step_ode_compiled", 13, 10, {"reltol": 1e-8, "max_order": 2}) is None
 
 
 def test_the_c_driver_is_used_only_with_the_casadi_release_whose_sundials_it_declares(monkeypatch):
