@@ -6,6 +6,8 @@
  * is d ode / d x.  CVODE is the SUNDIALS 2.x C API bundled in CasADi's CVODES plugin
  * (its exported symbols; the wheel ships no headers, so the declarations are here).
  *
+ * Compiled after ../integrate/dense_lu.c (native_cvode.py concatenates them).
+ *
  * Newton's linear systems (I - gamma J) v = r are solved directly: the preconditioner
  * is the LU factorisation of I - gamma J with J evaluated when CVODE asks for it (a
  * modified Newton, as CVODE's dense solver does), and GMRES, given J v from the same J,
@@ -68,7 +70,7 @@ typedef struct {
     casadi_int *iw;
     double *w;
     double *jac_nz;                    /* the block's nonzeros */
-    double *J, *M;                     /* n x n, column-major: J, and the LU factors of I - gamma J */
+    double *J, *M;                     /* n x n: J column-major, the LU factors of I - gamma J row-major */
     int *pivot;
     long jacobians;
 } Oracle;
@@ -114,66 +116,28 @@ static int evaluate_jacobian(Oracle *o, double t, const double *y) {
     return all_finite(o->J, o->n * o->n) ? 0 : 1;
 }
 
-/* the LU factors of I - gamma J with partial pivoting (1: singular, CVODE retries) */
+/* the LU factors of I - gamma J (dense_lu.c's sg_lu, row-major M; 1: singular, CVODE retries) */
 static int psetup(realtype t, N_Vector y, N_Vector fy, booleantype jok, booleantype *jcur, realtype gamma,
                   void *user_data, N_Vector tmp1, N_Vector tmp2, N_Vector tmp3) {
     Oracle *o = (Oracle *)user_data;
-    int n = o->n, i, j, k, flag;
-    double *M = o->M;
+    int n = o->n, i, j, flag;
     *jcur = 0;
     if (!jok) {
         flag = evaluate_jacobian(o, t, N_VGetArrayPointer_Serial(y));
         if (flag) return flag;
         *jcur = 1;
     }
-    for (j = 0; j < n; j++)
-        for (i = 0; i < n; i++) M[j * n + i] = (i == j ? 1.0 : 0.0) - gamma * o->J[j * n + i];
-    for (k = 0; k < n; k++) {
-        int p = k;
-        double best = fabs(M[k * n + k]);
-        for (i = k + 1; i < n; i++)
-            if (fabs(M[k * n + i]) > best) {
-                best = fabs(M[k * n + i]);
-                p = i;
-            }
-        o->pivot[k] = p;
-        if (best == 0.0) return 1;
-        if (p != k)
-            for (j = 0; j < n; j++) {
-                double s = M[j * n + k];
-                M[j * n + k] = M[j * n + p];
-                M[j * n + p] = s;
-            }
-        for (i = k + 1; i < n; i++) {
-            double l = M[k * n + i] / M[k * n + k];
-            M[k * n + i] = l;
-            for (j = k + 1; j < n; j++) M[j * n + i] -= l * M[j * n + k];
-        }
-    }
-    return 0;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) o->M[i * n + j] = (i == j ? 1.0 : 0.0) - gamma * o->J[j * n + i];
+    return sg_lu(o->M, n, o->pivot) ? 0 : 1;
 }
 
 static int psolve(realtype t, N_Vector y, N_Vector fy, N_Vector r, N_Vector z, realtype gamma, realtype delta,
                   int lr, void *user_data, N_Vector tmp) {
     Oracle *o = (Oracle *)user_data;
-    int n = o->n, i, j, k;
-    const double *M = o->M;
     double *b = N_VGetArrayPointer_Serial(z);
-    memcpy(b, N_VGetArrayPointer_Serial(r), sizeof(double) * n);
-    for (k = 0; k < n; k++) {
-        int p = o->pivot[k];
-        if (p != k) {
-            double s = b[k];
-            b[k] = b[p];
-            b[p] = s;
-        }
-    }
-    for (j = 0; j < n; j++)
-        for (i = j + 1; i < n; i++) b[i] -= M[j * n + i] * b[j];
-    for (j = n - 1; j >= 0; j--) {
-        b[j] /= M[j * n + j];
-        for (i = 0; i < j; i++) b[i] -= M[j * n + i] * b[j];
-    }
+    memcpy(b, N_VGetArrayPointer_Serial(r), sizeof(double) * o->n);
+    sg_lu_solve(o->M, o->n, o->pivot, b, 1);
     return 0;
 }
 

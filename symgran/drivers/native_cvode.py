@@ -63,7 +63,8 @@ def _driver():
     """The compiled driver (ctypes), or the reason it is not available (a str)."""
     import casadi as ca
     from ..codegen.compile import compile_source
-    source = (Path(__file__).with_name("cvode_driver.c")).read_text()
+    here = Path(__file__).resolve().parent
+    source = (here.parent / "integrate" / "dense_lu.c").read_text() + (here / "cvode_driver.c").read_text()
     release = ".".join(ca.__version__.split(".")[:2])
     if release not in CASADI_RELEASES:
         return (f"it declares the SUNDIALS API of CasADi {', '.join(CASADI_RELEASES)}'s CVODES plugin, "

@@ -140,18 +140,19 @@ class CLibrary:
 
     # -- the fused implicit step and the CasADi externals --------------------------
     def _extras(self):
-        """The generated kernels, ``integrate/material_point.c`` and ``runtime/casadi_external.c`` in
-        one library (built once): its path and handle."""
+        """The generated kernels, ``integrate/material_point.c`` (after ``integrate/dense_lu.c``) and
+        ``runtime/casadi_external.c`` in one library (built once): its path and handle."""
         if self._extras_lib is None:
             from ..codegen.compile import compile_source
             here = Path(__file__).resolve()
             step_c = here.parents[1] / "integrate" / "material_point.c"
+            lu_c = here.parents[1] / "integrate" / "dense_lu.c"
             external_c = here.with_name("casadi_external.c")
             m = self._model_name
             text = (self._source.read_text()
                     + f"\n#define SG_INELASTIC_JAC {m}_inelastic_jac\n#define SG_RATE_PARTS {m}_rate_parts\n"
                       f"#define SG_STRESS_JAC {m}_stress_jac\n#define SG_STEP_NAME {m}_material_point_step\n"
-                    + step_c.read_text()
+                    + lu_c.read_text() + step_c.read_text()
                     + f"\n#define SG_NP {self.n_p}\n#define SG_EXT(name) {m}_##name\n#define SG_RHS {m}_rhs\n"
                       f"#define SG_RHS_JAC {m}_rhs_jac\n#define SG_RHS_JAC_P {m}_rhs_jac_p\n"
                       f"#define SG_STRESS {m}_stress\n#define SG_STRESS_JAC_P {m}_stress_jac_p\n"

@@ -222,7 +222,8 @@ def test_generated_c_and_the_fused_step_are_strict_c99(name, tmp_path):
 
     from symgran.codegen.compile import find_compiler
     src = (default_generated_dir() / f"{name}_c.c").read_text()
-    step = (Path(__file__).resolve().parents[2] / "symgran" / "integrate" / "material_point.c").read_text()
+    integrate = Path(__file__).resolve().parents[2] / "symgran" / "integrate"
+    step = (integrate / "dense_lu.c").read_text() + (integrate / "material_point.c").read_text()
     defines = "".join(f"#define SG_{k} {name}_{v}\n" for k, v in (("INELASTIC_JAC", "inelastic_jac"),
                       ("RATE_PARTS", "rate_parts"), ("STRESS_JAC", "stress_jac"), ("STEP_NAME", "step")))
     for label, text in (("kernels", src), ("kernels + fused step", src + defines + step)):
