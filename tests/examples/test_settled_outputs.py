@@ -7,7 +7,10 @@ now must stay within 1e-7 of them relative to each column's range (Fig. 6, whose
 between elastic and inelastic phases amplify the integrator's error, within 1e-5).  A held
 column (Fig. 5's normal stresses and p, constant to 1e-11 of themselves) has no range to speak
 of, so a column's scale is at least 1e-3 of its largest magnitude; ``det_B_minus_1`` is round-off
-by construction and is held to 1e-10 absolutely (its own bound, 1e-8, is a run check).
+by construction and is held to 1e-10 absolutely (its own bound, 1e-8, is a run check).  φc of
+(26) has an infinite slope at I = 0 (b_c < 1), so near a reversal of the block (I < 1e-6, about
+150 of Fig. 6's 20 000 rows) a shift of the zero crossing by round-off moves it by 1e-4 of its
+range; there it is not compared, and I itself is.
 """
 from __future__ import annotations
 
@@ -24,6 +27,8 @@ from symgran.runtime import Model
 
 SETTLED = Path(__file__).resolve().parents[1] / "data" / "settled_f00c19a"
 ROUND_OFF_COLUMNS = {"det_B_minus_1": 1e-10}
+# column: (the column it is a non-Lipschitz function of, below which it is not compared)
+ILL_CONDITIONED = {"phi_c": ("I", 1e-6)}
 TOLERANCE = {"fig1": 1e-7, "fig2": 1e-7, "fig3": 1e-7, "fig4": 1e-7, "fig5": 1e-7, "fig6": 1e-5}
 
 
@@ -53,7 +58,10 @@ def worst_relative_difference(reference_text, text):
     assert np.array_equal(finite, np.isfinite(new)), "non-finite entries moved"
     worst, where = 0.0, None
     for j, name in enumerate(names):
-        col = finite[:, j]
+        col = finite[:, j].copy()
+        if name in ILL_CONDITIONED:
+            other, below = ILL_CONDITIONED[name]
+            col &= np.abs(ref[:, names.index(other)]) >= below
         if not col.any():
             continue
         d = np.abs(new[col, j] - ref[col, j]).max()
