@@ -95,7 +95,7 @@ def mx_call(inner):
 def oracle_functions(name, recorder: Recorder, t, x, p, ode, z=None, alg=None):
     """(inner, jacobian): the SX DAE Function ``<name>_compiled`` that calls the compiled model
     functions, with ``jacobian`` = ``jac_<name>_compiled`` (all blocks, assembled by the chain rule)
-    as its custom Jacobian.  ``oracle`` calls it from MX; ``step_library`` compiles both to C."""
+    as its custom Jacobian; ``oracle`` calls it from MX."""
     ext = recorder.externals
     placeholders = [y for _, _, y in recorder.calls]
     calls = [(kind, args) for kind, args, _ in recorder.calls]

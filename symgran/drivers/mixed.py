@@ -26,11 +26,10 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.model import Model
-from . import step_library
 from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
-from .compiled_ode import Recorder, mx_call, on_sx_graph, oracle_functions
+from .compiled_ode import Recorder, on_sx_graph, oracle
 from .step_ode import exact_key, remember
-from .strain_path import PathError, _externals, _partial, _step_grid
+from .strain_path import PathError, externals_for, partial_trajectory, step_grid
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
 
@@ -46,9 +45,7 @@ class _Step:
     A constant L and constant targets are parameters (p_full = [P, t_a, delta, L (9), targets]),
     so that steps of one structure -- the constant rates of Fig. 5, the same path run again with
     other parameters -- share one ``_Step`` from the Model's ``built_steps``; a branch's DAE and
-    its integrators are built when the run first needs them.  As for CVODES's steps, a branch
-    whose runs made many residual calls has its DAE compiled to C (``step_library``), and a later
-    build in any process loads it.
+    its integrators are built when the run first needs them.
     """
 
     def __init__(self, model, externals, fd, step, targets, n_params, chunk, alpha, opts):
@@ -99,7 +96,6 @@ class _Step:
         self._model, self._rec, self._ode = model, rec, ode
         self._symbols = (ts, xs, us, ps, ca.vertcat(ps, ca.SX.sym("t_a"), ca.SX.sym("delta"), Lc, tc))
         self._opts, self._dae, self._built = opts, {}, {}
-        self._compile_later = {}            # sigma -> step_library.CompileAfterUse
 
     def dae(self, sigma):
         """The DAE on the branch sigma in tau (built once)."""
@@ -114,34 +110,8 @@ class _Step:
                 self._dae[sigma] = {"x": xs, "z": us, "p": p_full, "t": tau,
                                     "ode": on_sx_graph(self._model, rec, ode), "alg": on_sx_graph(self._model, rec, alg)}
             else:
-                self._dae[sigma] = self._compiled_dae(sigma, rec, tau, xs, us, p_full, ode, alg)
+                self._dae[sigma] = oracle(f"mixed_{_BRANCH_NAMES[sigma]}", rec, tau, xs, p_full, ode, us, alg)
         return self._dae[sigma]
-
-    def _compiled_dae(self, sigma, rec, tau, xs, us, p_full, ode, alg):
-        """The branch's oracle on the compiled externals: its C library when one was compiled before,
-        else the MX call of the SX oracle, compiled once its runs made enough residual calls."""
-        name = f"mixed_{_BRANCH_NAMES[sigma]}"
-        if not self._model.compile_steps:
-            return mx_call(oracle_functions(name, rec, tau, xs, p_full, ode, us, alg)[0])
-        structure = exact_key(self._ode, self._alg[sigma], *(a for _, args, _ in self._rec.calls for a in args))
-        loaded = step_library.load(rec.externals, structure, f"{name}_compiled")
-        if loaded is not None:
-            return loaded
-        inner, jacobian = oracle_functions(name, rec, tau, xs, p_full, ode, us, alg)
-        self._compile_later[sigma] = step_library.CompileAfterUse(
-            rec.externals, structure, inner, jacobian, lambda compiled: self._use_compiled(sigma, compiled))
-        return mx_call(inner)
-
-    def _use_compiled(self, sigma, compiled):
-        """The branch's runs from now on integrate the compiled DAE (its integrators are built again)."""
-        self._dae[sigma] = compiled
-        self._built = {key: integ for key, integ in self._built.items() if key[0] != sigma}
-
-    def after_run(self, sigma, integrator):
-        """Count the residual calls of one IDAS call on the branch (``step_library.CompileAfterUse``)."""
-        counter = self._compile_later.get(sigma)
-        if counter is not None and not counter.done:
-            counter(integrator.stats().get("nfevals", 0))
 
     def integrator(self, sigma, n_out=1):
         """IDAS on the branch sigma over tau in [0, 1] with n_out equally spaced outputs; built once per n_out.
@@ -190,9 +160,6 @@ class _BoundStep:
     def integrator(self, sigma, n_out=1):
         return self.form.integrator(sigma, n_out)
 
-    def after_run(self, sigma, integrator):
-        self.form.after_run(sigma, integrator)
-
 
 def _shared_step(model, *args) -> _BoundStep:
     """The step's ``_Step``, from the Model's ``built_steps`` when one of its structure was built."""
@@ -230,7 +197,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
         raise ValueError(f"targets given for {sorted(unknown)}, which are not held ({', '.join(fd.names)})")
     T0 = fd.weights @ np.asarray(model.numpy.stress(x0, P))
     target_fns = [targets.get(h, (lambda v: (lambda t: ca.SX(v)))(float(T0[k]))) for k, h in enumerate(fd.names)]
-    externals = _externals(model, graph)
+    externals = externals_for(model, graph)
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True}
     total = sum(s.duration for s in steps)
     run = _Run(model, P, fd, rtol, atol)
@@ -239,7 +206,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     t = float(t0)
     for k, step in enumerate(steps):
         dae = _shared_step(model, externals, fd, step, target_fns, len(P), chunk, alpha, opts)
-        grid = _step_grid(step, total, samples, t)
+        grid = step_grid(step, total, samples, t)
         state, u, t = run.step(k, step, dae, grid, state, u, t)
     return run.trajectory()
 
@@ -260,7 +227,7 @@ class _Run:
         self.S.append(np.full(len(np.atleast_1d(t)), max(k, 0)))
 
     def trajectory(self):
-        return _partial(self.model, self.P, self.T, self.X, self.L, self.S)
+        return partial_trajectory(self.model, self.P, self.T, self.X, self.L, self.S)
 
     def fail(self, message):
         return PathError(message, self.trajectory())
@@ -345,7 +312,6 @@ class _Run:
             sol = integ(x0=x, z0=z, p=dae.p_full(self.P, t, delta))
         except RuntimeError as exc:
             raise self._idas_failure(k, step, dae, sigma, t, x, z, delta, exc) from exc
-        dae.after_run(sigma, integ)
         return np.array(sol["xf"]).T, np.array(sol["zf"]).T
 
     def _crossing(self, k, step, dae, single, sigma, t0, x0, z0, width):

@@ -12,10 +12,10 @@ kept in the Model's ``built_steps`` (the last 64).
 The ODE is first written with placeholders for the model's functions
 (``compiled_ode.Recorder``), which also makes its cache key small (and exact:
 ``exact_key``); it is then evaluated on the compiled externals
-(``compiled_ode.oracle``) or on the model's SX graph.  A structure whose
-runs made many right-hand-side calls has its ODE compiled to C for the next
-runs (``step_library``), and a compiled step runs on symgran's C driver of
-CVODE (``native_cvode``) rather than CasADi's integrator.
+(``compiled_ode.oracle``) or on the model's SX graph, and integrated by
+CasADi's CVODES.  The same structure is always integrated the same way: which
+code computes a step depends on the install (is the generated C built?), never
+on a counter or on what a cache holds.
 """
 from __future__ import annotations
 
@@ -27,8 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.casadi_calls import call_into
-from . import native_cvode, step_library
-from .compiled_ode import Recorder, mx_call, on_sx_graph, oracle, oracle_functions
+from .compiled_ode import Recorder, on_sx_graph, oracle
 from .coupling import L_INDEX
 
 __all__ = ["BuiltStep", "build_step", "exact_key", "remember", "step_dae"]
@@ -45,21 +44,10 @@ class BuiltStep:
     n_out: int
     offset: np.ndarray          # the reference state that CVODES's states are taken from
     L_on_grid: object = None    # L mapped over blocks of outputs (when L is not constant)
-    after_run: object = None    # told each run's rhs calls; compiles the ODE to C (``step_library.CompileAfterUse``)
-    native: object = None       # native_cvode.NativeStep on the compiled ODE: run instead of ``integrator`` (None)
 
     def run(self, state, P_full):
         """The states at the n_out outputs from ``state`` at tau = 0: (n_out, n_x)."""
-        if self.native is not None:
-            try:
-                return self.native(state - self.offset, P_full) + self.offset
-            except native_cvode.NativeStepError as exc:
-                t_a, delta = P_full[-11], P_full[-10]        # p_full = [P, t_a, delta, L (9)]
-                raise RuntimeError(f"{exc} (t = {t_a + exc.tau * delta!r}, after {len(exc.outputs)} of "
-                                   f"{self.n_out} outputs)") from exc
-        out, stats = call_into(self.integrator, {"x0": state - self.offset, "p": P_full}, ["xf"], stats=True)
-        if self.after_run is not None:
-            self.after_run(stats.get("nfevals", 0))
+        out = call_into(self.integrator, {"x0": state - self.offset, "p": P_full}, ["xf"])
         return out["xf"] + self.offset
 
     def L_values_on_grid(self, x, P_full):
@@ -137,22 +125,13 @@ def _rates(recorder, step, coupling, stress_names, t, xs, ps, depends, L_const):
     return ode, Lv, values
 
 
-def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode", in_c=False):
+def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
     """One step's ODE in real time t, for tests and for callers with their own integrator: a dae
-    dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x).
-
-    With ``in_c``, the oracle and its Jacobian are compiled to C (``step_library``, cached):
-    a casadi.external named ``<name>_compiled``, as a long step integrates after its first run.
-    """
+    dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x)."""
     rec = Recorder(externals)
     ode, Lv, _ = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, None, None)
     if externals is None:
-        if in_c:
-            raise ValueError("step_dae: in_c needs the compiled externals (externals=None is the SX graph)")
         return {"x": xs, "p": ps, "t": ts, "ode": on_sx_graph(model, rec, ode)}, Lv
-    if in_c:
-        return step_library.compile_oracle(externals, _structure(rec, ode, Lv),
-                                           *oracle_functions(name, rec, ts, xs, ps, ode)), Lv
     return oracle(name, rec, ts, xs, ps, ode), Lv
 
 
@@ -174,57 +153,20 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
         ode_tau, L_tau = dl * in_tau(ode), in_tau(Lv)
         p_full = ca.vertcat(ps, ta, dl, L_const)
         grid = np.arange(1, n_out + 1) / n_out
-        compile_later = native = None
         if externals is None:
             dae = {"x": zs, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
         else:
-            dae = step_library.load(externals, structure, "step_ode_compiled") if model.compile_steps else None
-            if dae is None:                                                  # not compiled before
-                inner, jacobian = oracle_functions("step_ode", rec, tau, zs, p_full, ode_tau)
-                dae = mx_call(inner)
-                if model.compile_steps:
-                    compile_later = _compile_later(model, key, externals, structure, inner, jacobian, grid,
-                                                   n_x, options)
-            else:
-                native = _native(model, externals, structure, n_x, n_out, options)
-        # CasADi's integrator only where the C driver does not run the step (it costs 1-7 ms to build)
-        integ = None if native is not None else ca.integrator("step", "cvodes", dae, 0.0, grid, options)
+            dae = oracle("step_ode", rec, tau, zs, p_full, ode_tau)
+        integ = ca.integrator("step", "cvodes", dae, 0.0, grid, options)
         x_model = ca.SX.sym("x", n_x)
         L = ca.Function("L", [tau, x_model, p_full], [ca.substitute(L_tau, zs, x_model - ca.DM(offset))],
                         ["t", "x", "p"], ["L"])
         # a map's build grows with its length (23 ms for 20,000), so L on the grid goes in blocks
         return BuiltStep(integ, L, values, n_out, offset,
-                         L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)),
-                         after_run=compile_later, native=native)
+                         L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)))
 
     built = remember(model, key, make)
     return built if values is None else dataclasses.replace(built, L_values=values)
-
-
-def _compile_later(model, key, externals, structure, inner, jacobian, grid, n_x, options):
-    """``BuiltStep.after_run``: once the runs of this structure have made
-    ``step_library.COMPILE_AFTER_RHS_CALLS`` rhs calls in all (one long run, the many short runs of
-    a cyclic path or a calibration, or runs in earlier processes), compile the oracle to C and put a
-    step integrating it (by the C driver, else CasADi's integrator) in ``model.built_steps[key]`` for
-    the next runs.  A failed compile warns, once; the step stays."""
-    def use(compiled):
-        built = model.built_steps.get(key)
-        if built is None:
-            return
-        native = _native(model, externals, structure, n_x, len(grid), options)
-        integ = None if native is not None else ca.integrator("step", "cvodes", compiled, 0.0, grid, options)
-        model.built_steps[key] = dataclasses.replace(built, integrator=integ, after_run=None, native=native)
-
-    return step_library.CompileAfterUse(externals, structure, inner, jacobian, use)
-
-
-def _native(model, externals, structure, n_x, n_out, options):
-    """The C driver of CVODE on the structure's compiled library (``native_cvode``), or None: when the
-    Model asks for CasADi's integrator (``native_steps=False``) or the driver is not available."""
-    if not model.native_steps:
-        return None
-    library = step_library.cached(externals, structure, "step_ode_compiled")
-    return None if library is None else native_cvode.native_step(library, "step_ode_compiled", n_x, n_out, options)
 
 
 def _structure(recorder, ode, Lv):

@@ -42,15 +42,10 @@ class Model:
     >>> m = Model("granular"); p = m.parameters(G_s=2e4); f = m.rhs(x, L, p)
     """
 
-    def __init__(self, name: str = "granular", directory=None, det_tol: float = 1e-8, compile_steps: bool = True,
-                 native_steps: bool = True):
+    def __init__(self, name: str = "granular", directory=None, det_tol: float = 1e-8):
         self.name = name
         self.directory = directory
         self.det_tol = det_tol
-        # a path step whose integration was long gets its ODE compiled to C (drivers.step_library)
-        self.compile_steps = bool(compile_steps)
-        # a compiled step runs on symgran's C driver of CVODE, not CasADi's integrator (drivers.native_cvode)
-        self.native_steps = bool(native_steps)
         self.numpy = load_generated_module(name, "numpy", directory)
         self._casadi_functions = None
         self._casadi_graphs = None
@@ -71,7 +66,7 @@ class Model:
     def __reduce__(self):
         """Pickled by name and folder, so that a Model travels to worker processes (multiprocessing,
         Dask); each worker loads the generated modules, and compiles or finds the C library, itself."""
-        return (Model, (self.name, self.directory, self.det_tol, self.compile_steps, self.native_steps))
+        return (Model, (self.name, self.directory, self.det_tol))
 
     # -- parameters -----------------------------------------------------------
     def parameters(self, overrides: dict | None = None, **kw) -> np.ndarray:
@@ -189,7 +184,7 @@ class Model:
         """
         if fallback not in ("numpy", "casadi"):
             raise ValueError(f"fallback = {fallback!r}: must be 'numpy' or 'casadi'")
-        from ..codegen.compile import CompileError
+        from .compile import CompileError
         if threads not in self._c_libraries:
             try:
                 self.c_library(threads)

@@ -71,6 +71,7 @@ def _relative(a, b):
     return float(np.max(np.abs(a - b) / scale))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_assembled_jacobian_is_casadi_ad_of_the_sx_ode(model, P, case):
     step, coupling = CASES[case]
@@ -136,14 +137,10 @@ def test_steps_of_one_structure_share_one_integrator(model, graph):
 
 
 @pytest.mark.parametrize("graph", ["compiled", "sx"])
-def test_steps_whose_constants_differ_past_six_digits_are_built_apart(model, graph, monkeypatch):
+def test_steps_whose_constants_differ_past_six_digits_are_built_apart(model, graph):
     """The cache key holds every bit of the ODE's constants: str() of an SX prints 6 digits, so a
     block on H = 0.05000004 reused the integrator built for H = 0.05 (8e-10 off a fresh Model)."""
-    from symgran.drivers import step_library
     from symgran.runtime import Model
-    # no compile between the runs (the counts on disk may be near one) moves a step from CasADi's
-    # integrator to the C driver, whose bits differ; compiling is tested in test_step_library
-    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 10**9)
     steps = [StrainStep(0.05, constant(np.zeros(9)))]
 
     def run(m, H):
@@ -177,15 +174,11 @@ def test_mixed_steps_whose_constants_differ_past_six_digits_are_built_apart(mode
     assert not np.array_equal(again, first)
 
 
-def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_parameters(model, monkeypatch):
+def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_parameters(model):
     """Fig. 5's three constant rates share one DAE (L and the held targets are parameters), the ramp
     has its own; a rerun with other parameters and another start builds nothing and gives exactly
     what a fresh Model gives."""
-    from symgran.drivers import step_library
     from symgran.runtime import Model
-    # no compile between the runs (the counts on disk may be near one) replaces the integrators
-    # whose reuse is checked; compiling is tested in test_step_library
-    monkeypatch.setattr(step_library, "COMPILE_AFTER_RHS_CALLS", 10**9)
     model.built_steps.clear()
     paper.fig5(model, samples=400)
     mixed = [v for k, v in model.built_steps.items() if k[0] == "mixed"]
@@ -224,11 +217,9 @@ def test_graph_is_checked(model):
         run_strain_path(model, table5_state(), [CASES["ramp"][0]], graph="jit")
 
 
-def test_without_a_compiler_auto_runs_on_sx_and_compiled_refuses(monkeypatch, tmp_path):
-    from symgran.codegen.compile import CompileError
+def test_without_a_compiler_auto_runs_on_sx_and_compiled_refuses(no_compiled_c):
+    from symgran.runtime.compile import CompileError
     from symgran.runtime import Model
-    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
-    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     m = Model("granular")
     steps = [CASES["constant shear"][0]]
     with pytest.warns(RuntimeWarning, match="using the generated numpy kernels instead"):
