@@ -170,7 +170,7 @@ def _cache(args) -> int:
     """The compiled-library cache: where it is and what it holds, or empty it."""
     import shutil
 
-    from .codegen.compile import cache_dir
+    from .runtime.compile import cache_dir
     root = cache_dir()
     entries = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
     if args.clear:
@@ -218,7 +218,7 @@ def main(argv=None) -> int:
                     help="processes that share the figures (default: the cores available; forked on Linux only, "
                     "elsewhere one)")
     pp.set_defaults(func=_paper)
-    r = sub.add_parser("run", help="run a load path written in TOML (README: Load paths): CSV and PNG")
+    r = sub.add_parser("run", help="run a load path written in TOML (docs/load-paths.md): CSV and PNG")
     r.add_argument("path", help="the TOML file")
     r.add_argument("--engine", default=None, choices=("casadi", "implicit"),
                    help="casadi: CVODES for strain-rate steps, IDAS for held stresses (the default); implicit: "

@@ -15,6 +15,17 @@ def printed_model():
     return Model("granular_as_printed")
 
 
+@pytest.fixture
+def no_compiled_c(monkeypatch, tmp_path):
+    """An install whose package build found no C compiler: no library was built, and none can be
+    compiled now (an empty cache, a compiler that does not exist)."""
+    from symgran.native import sources as native_sources
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(native_sources, "installed_library", lambda folder, stem: None)
+    return tmp_path
+
+
 @pytest.fixture(scope="session")
 def P(model):
     return model.parameters()

@@ -6,16 +6,16 @@ substep's midpoint.  With held quantities the freed rates u of the substep
 solve W T(x_{n+1}(u)) = target(t_{n+1}) by Newton on the consistent tangent
 dT/dL -- the discrete counterpart of the DAE of ``drivers.mixed``, and the
 update a finite-element code would embed.  First order in h: ``substeps`` per
-output interval sets the accuracy (README: Engines).
+output interval sets the accuracy (docs/engines.md).
 """
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 
-from ..drivers.rates import FreeDirections
-from ..drivers.strain_path import PathError, _partial, _step_grid
-from .material_point import material_point_update
+from .rates import FreeDirections
+from .strain_path import PathError, partial_trajectory, step_grid
+from ..integrate.material_point import material_point_update
 
 __all__ = ["run_implicit_step"]
 
@@ -33,7 +33,7 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
         tfns = [(targets or {}).get(h) for h in fd.names]
         target_fun = ca.Function("target", [ts], [ca.vertcat(*[ca.SX(float(T0[k])) if f is None else f(ts)
                                                                for k, f in enumerate(tfns)])])
-    grid = _step_grid(step, total or step.duration, samples, t0)
+    grid = step_grid(step, total or step.duration, samples, t0)
     state = np.concatenate([x, [J0, gamma0]])
     u = np.zeros(len(held)) if fd is not None else None
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
@@ -66,7 +66,7 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
             if not ok:
                 raise PathError(f"implicit step failed in {step.label or 'unnamed'} at t = {t!r} (h = {h!r}), "
                                 f"state {x.tolist()}: {msg}",
-                                _partial(model, P, T_out, X_out, L_out, S_out))
+                                partial_trajectory(model, P, T_out, X_out, L_out, S_out))
             if fd is not None:
                 u = r[1]
             x = r[0]
@@ -76,7 +76,7 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
         X_out.append(state[None])
         L_out.append(L[None])
         S_out.append(np.array([0]))
-    return _partial(model, P, T_out, X_out, L_out, S_out)
+    return partial_trajectory(model, P, T_out, X_out, L_out, S_out)
 
 
 def _substep(model, x, L_of_u, h, u, fd, P, target, tol, max_iterations):

@@ -202,7 +202,7 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
         return L_prescribed + fd.E.T @ u
 
     def F_L(L):
-        """(i) at L and its L-Jacobian, from the generated rhs_jac (kink convention: README)."""
+        """(i) at L and its L-Jacobian, from the generated rhs_jac (kink convention: docs/model.md)."""
         f, _, dfdL = kern.rhs_jac(x, L, P)
         return (dTh @ f - rate0) / row_scale, dTh @ dfdL / row_scale
 

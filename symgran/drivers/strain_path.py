@@ -160,13 +160,13 @@ def _post(model: Model, P, t, X, L, J, gamma, steps, extra=None):
     return Trajectory(t, X, L, J, gamma, steps, cols, tuple(extra or ()))
 
 
-def _step_grid(step, total, samples, t_start):
+def step_grid(step, total, samples, t_start):
     """Output times of one step: its share of ``samples``, ending exactly at the step boundary."""
     n_k = max(2, int(round(samples * step.duration / total)))
     return t_start + step.duration * np.arange(1, n_k + 1) / n_k
 
 
-def _partial(model, P, T_out, X_out, L_out, S_out, extra_names=()):
+def partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names=()):
     """The trajectory computed so far, from the per-segment output lists (state columns 10... are extras)."""
     X = np.concatenate(X_out)
     L = np.concatenate(L_out) if L_out else np.zeros((len(X), 9))
@@ -178,10 +178,10 @@ def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
     """PathError naming step, time and state, carrying the history computed so far."""
     return PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
                      f"state {state[:8].tolist()}: {str(exc).splitlines()[0]}",
-                     _partial(model, P, T_out, X_out, L_out, S_out, extra_names))
+                     partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names))
 
 
-def _externals(model, graph):
+def externals_for(model, graph):
     """The compiled externals for ``graph``, or None for the SX graph."""
     if graph not in ("auto", "compiled", "sx"):
         raise ValueError(f"graph = {graph!r}: must be 'auto', 'compiled' or 'sx'")
@@ -213,7 +213,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
-    externals = _externals(model, graph)
+    externals = externals_for(model, graph)
     total = sum(s.duration for s in steps)
     n_extra = 0 if coupling is None else len(coupling.names) + 1
     extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
@@ -223,7 +223,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
     t_start = t0
     for k, step in enumerate(steps):
-        grid = _step_grid(step, total, samples, t_start)
+        grid = step_grid(step, total, samples, t_start)
         built = build_step(model, externals, step, coupling, n_x, len(grid), options)
         P_full = built.parameters(P, t_start, step.duration)
         if k == 0:
@@ -239,7 +239,7 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
         S_out.append(np.full(len(grid), k))
         state = sol[-1]
         t_start = grid[-1]
-    traj = _partial(model, P, T_out, X_out, L_out, S_out, extra_names)
+    traj = partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names)
     bad = ~np.all(np.isfinite(traj.x), axis=1)
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])

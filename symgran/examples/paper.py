@@ -159,8 +159,8 @@ FIGURE_SECONDS = {"fig1": (0.057, 0.2), "fig2": (0.007, 0.2), "fig3": (0.034, 0.
 def load_shared(model: Model):
     """Load what every figure uses once (the compiled kernels and their CasADi externals, when there
     is a compiler): before forking workers, so that each inherits them."""
-    from ..drivers.strain_path import _externals
-    _externals(model, "auto")
+    from ..drivers.strain_path import externals_for
+    externals_for(model, "auto")
 
 
 def run_figure(fig, out_dir, model_name="granular", plots=True, model: Model | None = None):

@@ -24,7 +24,7 @@ Consistent tangents: by the implicit function theorem on the corrector,
 derivative; dx_pred/dL uses the Fréchet derivative of the matrix exponential
 (block-matrix formula, batched).  ∂T/∂L = ∂T/∂x · ∂x_{n+1}/∂L.
 
-Runtime only: imports numpy, scipy and a generated module, never SymPy.
+Runtime only: imports numpy and a generated module, never SymPy.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 /*
- * Dense LU with partial pivoting, for the small systems of symgran's C: the Newton systems of the
- * fused implicit step (material_point.c) and of the C driver of CVODE (drivers/cvode_driver.c).
+ * Dense LU with partial pivoting, for the small Newton systems of the fused implicit step
+ * (material_point.c).
  * Included by concatenation before the file that uses it.
  */
 

@@ -1,4 +1,4 @@
-"""Load paths as data: Python objects or TOML files, run on the drivers (README: "Load paths")."""
+"""Load paths as data: Python objects or TOML files, run on the drivers (docs/load-paths.md)."""
 from .runner import DEFAULT_ENGINE, ENGINES, PathResult, initial_state, run_path
 from .spec import Block, Constant, Expression, Hold, Path, PathSpecError, Ramp, RampTo, Rate, Step, Table
 from .toml_reader import parse_path, read_path

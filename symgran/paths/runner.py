@@ -20,7 +20,7 @@ from ..drivers import PathError, StrainStep, Trajectory, run_strain_path
 from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
 from ..drivers.rates import FreeDirections
-from ..integrate.path_stepper import run_implicit_step
+from ..drivers.implicit_engine import run_implicit_step
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .progress import Progress

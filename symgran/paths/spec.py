@@ -1,4 +1,4 @@
-"""Load paths as data: the same objects from Python or from a TOML file (format: README).
+"""Load paths as data: the same objects from Python or from a TOML file (format: docs/load-paths.md).
 
 A :class:`Path` names its model, parameter overrides, initial state and a list
 of :class:`Step`.  Each step lasts ``duration`` seconds (with ``until``, the

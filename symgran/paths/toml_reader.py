@@ -1,4 +1,4 @@
-"""Read a load path from TOML (the format is documented in the README).
+"""Read a load path from TOML (the format: docs/load-paths.md).
 
 Every error names the file, the line and the key: unknown keys, a component
 both prescribed and freed, a missing duration, free directions that do not

@@ -8,10 +8,10 @@ mixed-control solver can run on it unchanged.  A batch goes through
 about 15 us instead of the numpy module's 200-500 us (the SX VM is as fast
 as compiled C for one point, so ``Model.casadi_backend()`` uses SX and needs no
 compiler).  With ``compiled=True`` the library is built and cached by source
-hash (``codegen.compile``); without a C compiler the SX functions are used,
+hash (``runtime.compile``); without a C compiler the SX functions are used,
 and a warning says so once per backend.  For batches use the generated C
 (``Model.c_library()``, ``runtime.c_library``): CasADi's C through
-``Function.map`` is 3-4x slower than it (README: Benchmarks).
+``Function.map`` is 3-4x slower than it (docs/performance.md).
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ _FUNCTIONS = ("inelastic_jac", "rate_parts", "rhs", "rhs_jac", "stress", "jac_st
 
 class CasadiBackend:
     def __init__(self, model, compiled=True):
-        from ..codegen.compile import CompileError, compile_functions
+        from .compile import CompileError, compile_functions
         fns = model.casadi_functions()
         chosen = {n: fns[n] for n in _FUNCTIONS}
         self.kind = "CasADi SX"

@@ -1,8 +1,11 @@
-"""The generated C module (``generated/<model>_c.c``), compiled on demand and called on numpy arrays.
+"""The generated C module (``generated/<model>_c.c``), compiled once and called on numpy arrays.
 
-``CLibrary(model)`` compiles the C file that ``symgran generate`` wrote beside
-the numpy module (cached by source text, ``codegen.compile``), checks that
-the library's source hash is the numpy module's (a stale C file is refused),
+``CLibrary(model)`` loads the model's library (``symgran.native.sources``: the generated
+kernels, the fused implicit step and the CasADi externals): the one the package
+build compiled beside the generated modules, or, for a model in a user folder
+or one regenerated since the install, the same text compiled into the cache
+(``runtime.compile``) before its first computation.  It checks that the
+library's source hash is the numpy module's (a stale C file is refused),
 and offers the numpy module's functions with the same batch-first
 signatures: ``rhs``, ``rate_parts``, ``inelastic_jac``, ``rhs_jac``,
 ``rhs_jac_p``, ``stress``, ``stress_jac``, ``stress_jac_p``, ``stress_rate``, ``stress_rate_jac``,
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,20 +39,44 @@ def c_source_path(model) -> Path:
     return Path(model.numpy.__file__).with_name(f"{model.name}_c.c")
 
 
+def _text_of(lib, model_name, what):
+    return (ctypes.c_char * 65).in_dll(lib, f"{model_name}_{what}").value.decode()
+
+
+def _model_library(model, src: Path, compiler):
+    """(path, handle) of the model's library: the one built at install when it was built from this
+    very C text, else the text compiled into the cache now (said, when an installed one is older)."""
+    from .compile import CompileError, compile_source
+    from ..native.sources import installed_library, kernels_digest, model_library_stem, model_library_text
+    stem, text = model_library_stem(model.name), src.read_text()
+    installed = installed_library(src.parent, stem) if compiler is None else None
+    if installed is not None:
+        lib = ctypes.CDLL(str(installed))
+        if _text_of(lib, model.name, "kernels_sha256") == kernels_digest(text):
+            return installed, lib
+        built = _text_of(lib, model.name, "source_hash")
+        why = (f"from source {built[:12]}..., {src.name} is now from {model.numpy.SOURCE_HASH[:12]}..."
+               if built != model.numpy.SOURCE_HASH else f"from another text of {src.name} (edited by hand?)")
+        warnings.warn(f"symgran: {installed.name} was built at install {why}; compiling {src.name} into the cache "
+                      f"(`pip install -e .` builds it in)", RuntimeWarning, stacklevel=4)
+    path = compile_source(model_library_text(model.name, text, len(model.parameter_names)), stem, compiler)
+    lib = ctypes.CDLL(str(path))
+    built = _text_of(lib, model.name, "source_hash")
+    if built != model.numpy.SOURCE_HASH:
+        raise CompileError(f"{src} was generated from source {built[:12]}..., the numpy module from "
+                           f"{model.numpy.SOURCE_HASH[:12]}...; run `symgran generate {model.name}`")
+    return path, lib
+
+
 class CLibrary:
     def __init__(self, model, threads: int = 1, compiler: str | None = None):
-        from ..codegen.compile import CompileError, compile_source
+        from .compile import CompileError
         src = c_source_path(model)
         if not src.exists():
             raise CompileError(f"{src}: missing; run `symgran generate {model.name}`")
         if not hasattr(model.numpy, "C_SIGNATURES"):
             raise CompileError(f"{model.numpy.__file__} predates the C module; run `symgran generate {model.name}`")
-        self.path = compile_source(src.read_text(), f"{model.name}_c", compiler)
-        self._lib = ctypes.CDLL(str(self.path))
-        built = (ctypes.c_char * 65).in_dll(self._lib, f"{model.name}_source_hash").value.decode()
-        if built != model.numpy.SOURCE_HASH:
-            raise CompileError(f"{src} was generated from source {built[:12]}..., the numpy module from "
-                               f"{model.numpy.SOURCE_HASH[:12]}...; run `symgran generate {model.name}`")
+        self.path, self._lib = _model_library(model, src, compiler)
         if int(threads) < 1:
             raise ValueError(f"threads = {threads!r}: must be an integer >= 1")
         self.threads = int(threads)
@@ -63,9 +91,8 @@ class CLibrary:
                            + [ctypes.c_void_p] * len(shapes))
             self._fns[name] = fn
         self._pool = None
-        self._model_name, self._compiler, self._source = model.name, compiler, src
+        self._model_name = model.name
         self._step = None
-        self._extras_lib = None
 
     def __reduce__(self):
         raise TypeError("a CLibrary holds a loaded shared library and cannot be pickled; send the Model (it "
@@ -139,38 +166,14 @@ class CLibrary:
         return self._pool
 
     # -- the fused implicit step and the CasADi externals --------------------------
-    def _extras(self):
-        """The generated kernels, ``integrate/material_point.c`` (after ``integrate/dense_lu.c``) and
-        ``runtime/casadi_external.c`` in one library (built once): its path and handle."""
-        if self._extras_lib is None:
-            from ..codegen.compile import compile_source
-            here = Path(__file__).resolve()
-            step_c = here.parents[1] / "integrate" / "material_point.c"
-            lu_c = here.parents[1] / "integrate" / "dense_lu.c"
-            external_c = here.with_name("casadi_external.c")
-            m = self._model_name
-            text = (self._source.read_text()
-                    + f"\n#define SG_INELASTIC_JAC {m}_inelastic_jac\n#define SG_RATE_PARTS {m}_rate_parts\n"
-                      f"#define SG_STRESS_JAC {m}_stress_jac\n#define SG_STEP_NAME {m}_material_point_step\n"
-                    + lu_c.read_text() + step_c.read_text()
-                    + f"\n#define SG_NP {self.n_p}\n#define SG_EXT(name) {m}_##name\n#define SG_RHS {m}_rhs\n"
-                      f"#define SG_RHS_JAC {m}_rhs_jac\n#define SG_RHS_JAC_P {m}_rhs_jac_p\n"
-                      f"#define SG_STRESS {m}_stress\n#define SG_STRESS_JAC_P {m}_stress_jac_p\n"
-                      f"#define SG_STRESS_RATE {m}_stress_rate\n#define SG_STRESS_RATE_JAC {m}_stress_rate_jac\n"
-                      f"#define SG_ENERGETICS {m}_energetics\n#define SG_ENERGETICS_JAC {m}_energetics_jac\n"
-                    + external_c.read_text())
-            path = compile_source(text, f"{m}_extras", self._compiler)
-            self._extras_lib = (path, ctypes.CDLL(str(path)))
-        return self._extras_lib
-
     def external_path(self) -> Path:
-        """The library holding the CasADi externals ``<model>_ext_*`` (``runtime/casadi_external.c``)."""
-        return self._extras()[0]
+        """The library holding the CasADi externals ``<model>_ext_*`` (``native/casadi_external.c``)."""
+        return self.path
 
     def _step_function(self):
-        """The fused step ``<model>_material_point_step`` (``integrate/material_point.c``), loaded once."""
+        """The fused step ``<model>_material_point_step`` (``native/material_point.c``), loaded once."""
         if self._step is None:
-            fn = getattr(self._extras()[1], f"{self._model_name}_material_point_step")
+            fn = getattr(self._lib, f"{self._model_name}_material_point_step")
             fn.restype = None
             fn.argtypes = ([ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p,
                             ctypes.c_long, ctypes.c_double, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 6)

@@ -1,6 +1,6 @@
 """The model's functions and their Jacobian blocks as CasADi calls on the generated C.
 
-``CasadiExternals(model)`` loads the externals of ``runtime/casadi_external.c``
+``CasadiExternals(model)`` loads the externals of ``native/casadi_external.c``
 (compiled with the generated kernels by ``CLibrary``) and offers, for each model
 function g in {rhs, stress, stress_rate, energetics}:
 
@@ -40,7 +40,7 @@ _PARTS_VALUES = ("rhs", "stress", "energetics")
 class CasadiExternals:
     def __init__(self, model):
         import casadi as ca
-        self.path = model.c_library().external_path()        # the library that step_library links to
+        self.path = model.c_library().external_path()
         self.functions = {n: ca.external(f"{model.name}_{n}", str(self.path)) for n in EXTERNALS}
 
     @staticmethod

@@ -1,7 +1,9 @@
 """Compiled C with the system compiler, on demand, cached by source hash.
 
-Two sources of C: the generated ``generated/<model>_c.c`` (symgran's own C
-printer, batch loops) and CasADi's code generator for CasADi Functions.  The
+The C that ships with the package is compiled at install (``setup.py``); this
+cache holds what is compiled at run time: a model in a user folder, a packaged
+model regenerated since the install (``symgran.native.sources``), and CasADi's code
+generator for CasADi Functions.  The
 shared library is cached outside ``generated/`` (``$SYMGRAN_CACHE`` or
 ``~/.cache/symgran``), keyed by the C text, the compiler and its flags, so a
 regenerated model gets a new library and concurrent builders never see a
@@ -18,7 +20,9 @@ from pathlib import Path
 __all__ = ["CompileError", "cache_dir", "casadi_c_text", "compile_source", "compile_functions", "find_compiler",
            "CFLAGS"]
 
-CFLAGS = ("-O3", "-fPIC", "-shared")
+# -ffp-contract=off: no fused multiply-add where the target has one, as in the package build (setup.py),
+# so that a library built here computes the bits of the one built at install
+CFLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
 
 
 class CompileError(RuntimeError):

@@ -3,8 +3,8 @@
 CPython spends about 0.35 us per float on repr, which made the CSV most of a paper
 example's time.  The C formatter writes the same bytes (the shortest round-trip
 decimal, in repr's layout) about ten times faster.  Its power-of-5 tables are
-computed here, exactly, with Python integers, and put in front of the C source;
-the library is compiled once and cached like the model kernels.  Without a C
+computed exactly with Python integers and put in front of the C source
+(``symgran.native.sources``); the package build compiles it once, at install.  Without a C
 compiler (or without ``unsigned __int128``), ``csv_rows`` returns None, with one
 warning, and the caller formats in Python.
 """
@@ -13,40 +13,19 @@ from __future__ import annotations
 import ctypes
 import functools
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 __all__ = ["csv_rows", "repr_many"]
 
-_MASK = (1 << 64) - 1
-
-
-def _split(value):
-    return f"{{{value & _MASK}u, {value >> 64}u}}"
-
-
-def _tables() -> str:
-    """Ryu's tables: 5^i scaled to 125 bits (i < 326), and 2^(len(5^i) - 1 + 125) / 5^i + 1 (i < 342)."""
-    pow5, inv = [], []
-    for i in range(326):
-        p = 5 ** i
-        shift = p.bit_length() - 125
-        pow5.append(_split(p >> shift if shift >= 0 else p << -shift))
-    for i in range(342):
-        p = 5 ** i
-        inv.append(_split((1 << (p.bit_length() - 1 + 125)) // p + 1))
-    return ("#include <stdint.h>\n"
-            f"static const uint64_t SG_POW5_SPLIT[326][2] = {{{', '.join(pow5)}}};\n"
-            f"static const uint64_t SG_POW5_INV_SPLIT[342][2] = {{{', '.join(inv)}}};\n")
-
-
 @functools.lru_cache(maxsize=None)
 def _library():
-    from ..codegen.compile import CompileError, compile_source
-    text = _tables() + (Path(__file__).with_name("shortest_decimal.c")).read_text()
+    """The formatter built at install (``symgran.native.sources``), else compiled into the cache now."""
+    from .compile import CompileError, compile_source
+    from ..native.sources import CSV_STEM, HERE, csv_formatter_text, installed_library
     try:
-        lib = ctypes.CDLL(str(compile_source(text, "shortest_decimal")))
+        path = installed_library(HERE, CSV_STEM) or compile_source(csv_formatter_text(), CSV_STEM)
+        lib = ctypes.CDLL(str(path))
     except CompileError as exc:
         warnings.warn(f"symgran: {exc}; CSV values are formatted in Python instead (slower)", RuntimeWarning,
                       stacklevel=3)

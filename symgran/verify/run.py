@@ -37,7 +37,7 @@ def verify(model="granular", derivations=None, generated=None, samples=100_000, 
     results.append(check_determinant_rate(m.numpy, P, seed=seed + 1))
     results.append(check_jacobians(m.numpy, P, seed=seed + 2))
     results.append(check_backends(m.numpy, m.casadi_functions(), P, seed=seed + 3))
-    from ..codegen.compile import CompileError
+    from ..runtime.compile import CompileError
     try:
         c_library = m.c_library()
     except CompileError as exc:

@@ -56,6 +56,7 @@ def _has_print_method_on_mro(cls):
     return any(hasattr(CasadiPrinter, f"_print_{c.__name__}") for c in cls.__mro__)
 
 
+@pytest.mark.slow
 def test_model_programs_use_the_expected_node_kinds(nodes_by_class):
     names = {c.__name__ for c in nodes_by_class[0]}
     # the guard and the branch rules are really exercised by the model
@@ -318,7 +319,7 @@ def c_functions(tmp_path_factory):
     import ctypes
 
     from symgran.codegen.c_printer import SymgranCPrinter
-    from symgran.codegen.compile import compile_source
+    from symgran.runtime.compile import compile_source
     exprs = ([random_case(s)[0] for s in RANDOM_SEEDS] + HANDPICKED + [e for e, *_ in NONFINITE_UNSELECTED]
              + C_LOGIC)
     printer = SymgranCPrinter()

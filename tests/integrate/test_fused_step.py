@@ -1,4 +1,4 @@
-"""The fused C implicit step (integrate/material_point.c) is the numpy algorithm to rounding, and fails as loudly."""
+"""The fused C implicit step (native/material_point.c) is the numpy algorithm to rounding, and fails as loudly."""
 import shutil
 
 import numpy as np
@@ -48,6 +48,7 @@ def test_fused_step_is_the_numpy_step(model, P, h):
     assert b.njev >= b.iterations.max() + 1 and b.nfev >= b.njev
 
 
+@pytest.mark.slow
 def test_a_broken_kernel_makes_the_fused_step_differ(model, P, tmp_path):
     """Flip the sign of the inelastic J_se rate in the C kernel the step calls: the comparison must fail."""
     for suffix in ("_numpy.py", "_c.c"):

@@ -4,12 +4,12 @@ import shutil
 import numpy as np
 import pytest
 
-from symgran.codegen.compile import CompileError
+from symgran.runtime.compile import CompileError
 from symgran.codegen.generate import default_generated_dir
 from symgran.runtime import Model
-from symgran.runtime.c_library import CLibrary
+from symgran.runtime.c_library import CLibrary, c_source_path
 from symgran.verify.numerical import C_AGREEMENT, entry_scale
-from tests.conftest import random_states, table5_state
+from tests.conftest import random_states, simple_shear_L, table5_state
 
 
 @pytest.fixture(autouse=True)
@@ -62,6 +62,7 @@ def _near_table5(seed=5, n=300):
     return X, L
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["granular", "granular_as_printed"])
 def test_c_agrees_with_numpy_on_every_function_and_kink(name):
     """Far from equilibrium rates reach 1e10 and cancel, so agreement there is to 1e-9 of each entry's scale."""
@@ -90,11 +91,13 @@ def _break_rhs(text):
     return text[:k] + "-(" + text[k:end] + ")" + text[end:]
 
 
+@pytest.mark.slow
 def test_a_broken_c_module_is_caught_by_the_agreement_check(tmp_path):
     m = _copy_generated(tmp_path, _break_rhs)
     assert max_deviation(CLibrary(m), m.numpy, m.parameters(), *_near_table5()) > 0.5
 
 
+@pytest.mark.slow
 def test_a_stale_c_module_is_refused(tmp_path):
     h = Model("granular").numpy.SOURCE_HASH
     m = _copy_generated(tmp_path, lambda t: t.replace(f'source_hash[] = "{h}"', f'source_hash[] = "{"0" * 64}"'))
@@ -151,9 +154,8 @@ def test_short_parameter_vector_is_named(model, P):
         model.c_library().stress(np.ones(8), P[:-1])
 
 
-def test_without_a_compiler_the_kernels_fall_back_and_say_so_once(monkeypatch, tmp_path):
-    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
-    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+@pytest.mark.slow
+def test_without_a_compiler_the_kernels_fall_back_and_say_so_once(no_compiled_c, monkeypatch):
     m = Model("granular")
     with pytest.warns(RuntimeWarning, match="cannot run the C compiler.*using the generated numpy kernels"):
         backend = m.kernels()
@@ -214,16 +216,16 @@ def _worker_rhs(model, X, L, P):
     return model.kernels().rhs(X, L, P)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["granular", "granular_as_printed"])
 def test_generated_c_and_the_fused_step_are_strict_c99(name, tmp_path):
     """Self-contained C99 with math.h only: no POSIX constants (M_PI), no warnings."""
     import subprocess
-    from pathlib import Path
 
-    from symgran.codegen.compile import find_compiler
+    from symgran.runtime.compile import find_compiler
     src = (default_generated_dir() / f"{name}_c.c").read_text()
-    integrate = Path(__file__).resolve().parents[2] / "symgran" / "integrate"
-    step = (integrate / "dense_lu.c").read_text() + (integrate / "material_point.c").read_text()
+    from symgran.native.sources import HERE
+    step = (HERE / "dense_lu.c").read_text() + (HERE / "material_point.c").read_text()
     defines = "".join(f"#define SG_{k} {name}_{v}\n" for k, v in (("INELASTIC_JAC", "inelastic_jac"),
                       ("RATE_PARTS", "rate_parts"), ("STRESS_JAC", "stress_jac"), ("STEP_NAME", "step")))
     for label, text in (("kernels", src), ("kernels + fused step", src + defines + step)):
@@ -234,17 +236,61 @@ def test_generated_c_and_the_fused_step_are_strict_c99(name, tmp_path):
         assert r.returncode == 0, f"{label}: {r.stderr[-1500:]}"
 
 
+@pytest.mark.slow
 def test_the_cache_command_lists_and_clears_and_libraries_come_back(tmp_path, monkeypatch, capsys):
+    """A model in a user folder is compiled into the cache (a packaged one was built at install)."""
     from symgran.cli import main
-    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
-    Model("granular").c_library()
+    cache, folder = tmp_path / "cache", tmp_path / "gen"
+    folder.mkdir()
+    monkeypatch.setenv("SYMGRAN_CACHE", str(cache))
+    _copy_generated(folder).c_library()
     assert main(["cache"]) == 0
     out = capsys.readouterr().out
-    assert str(tmp_path) in out and "granular_c_" in out and "1 entry" in out
+    assert str(cache) in out and "granular_lib_" in out and "1 entry" in out
     assert main(["cache", "--clear"]) == 0
     assert "removed 1 compiled library" in capsys.readouterr().out
-    assert not any(tmp_path.iterdir())
+    assert not any(cache.iterdir())
     X, L = _near_table5(n=2)
-    m = Model("granular")
+    m = Model("granular", directory=folder)
     np.testing.assert_allclose(m.c_library().rhs(X, L, m.parameters()), m.numpy.rhs(X, L, m.parameters()),
                                rtol=1e-12)
+
+
+# -- the library built at install ------------------------------------------------------------------
+
+def test_the_library_built_at_install_is_used_and_nothing_is_compiled(model, P, tmp_path, monkeypatch):
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path / "cache"))
+    from symgran.native.sources import installed_library
+    lib = Model("granular").c_library()
+    assert lib.path == installed_library(c_source_path(model).parent, "granular_lib")
+    x, L = np.tile(table5_state(), (3, 1)), np.tile(simple_shear_L(0.7), (3, 1))
+    assert np.allclose(lib.rhs(x, L, P), model.numpy.rhs(x, L, P), rtol=1e-12, atol=1e-300)
+    assert not (tmp_path / "cache").exists()
+
+
+@pytest.mark.slow
+def test_a_library_older_than_its_model_is_said_and_the_model_compiled_into_the_cache(P, tmp_path, monkeypatch):
+    """After `symgran generate` in an editable checkout the built library holds the old source:
+    it is not used; the model is compiled into the cache before its first computation, said."""
+    import importlib.machinery
+    from symgran.runtime.compile import compile_source
+    from symgran.native.sources import model_library_text
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path / "cache"))
+    folder = tmp_path / "gen"
+    folder.mkdir()
+    m = _copy_generated(folder)
+    old = (folder / "granular_c.c").read_text().replace(m.numpy.SOURCE_HASH, "0" * 64)
+    built = compile_source(model_library_text("granular", old, len(P)), "stale_install")
+    (folder / f"_granular_lib{importlib.machinery.EXTENSION_SUFFIXES[0]}").write_bytes(built.read_bytes())
+    with pytest.warns(RuntimeWarning, match="was built at install from source 000000000000.*compiling granular_c.c into "
+                                            "the cache"):
+        lib = m.c_library()
+    assert lib.path.is_relative_to(tmp_path / "cache")
+    x, L = table5_state(), simple_shear_L(0.7)
+    assert np.allclose(lib.rhs(x, L, P), m.numpy.rhs(x, L, P), rtol=1e-12, atol=1e-300)
+    # without the old library beside it, the user-folder model compiles silently
+    (folder / f"_granular_lib{importlib.machinery.EXTENSION_SUFFIXES[0]}").unlink()
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert Model("granular", directory=folder).c_library().path == lib.path

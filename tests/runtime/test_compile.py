@@ -1,7 +1,7 @@
 """Compiled C on demand: cached by source hash, agrees with the SX functions."""
 import numpy as np
 
-from symgran.codegen.compile import CFLAGS, compile_functions
+from symgran.runtime.compile import CFLAGS, compile_functions
 from tests.conftest import random_states
 
 
@@ -36,7 +36,7 @@ def _build(text, cache):
     import ctypes
     import os
 
-    from symgran.codegen.compile import compile_source
+    from symgran.runtime.compile import compile_source
     os.environ["SYMGRAN_CACHE"] = cache
     lib = ctypes.CDLL(str(compile_source(text, "concurrent")))
     lib.twice.restype, lib.twice.argtypes = ctypes.c_double, [ctypes.c_double]
@@ -55,7 +55,7 @@ def test_concurrent_builds_of_one_source_both_succeed(tmp_path):
 def test_a_compile_error_names_the_source_and_the_command(tmp_path, monkeypatch):
     import pytest
 
-    from symgran.codegen.compile import CompileError, compile_source
+    from symgran.runtime.compile import CompileError, compile_source
     monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
     with pytest.raises(CompileError, match=r"compiling .*broken\.\d+\.c failed: .* -O3 .*\n.*error"):
         compile_source("this is not C;\n", "broken")

@@ -1,12 +1,11 @@
 """The compiled CSV formatter writes exactly repr(float), and the CSV is the same bytes either way."""
 import ctypes
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import symgran.runtime.fast_csv as fast_csv
-from symgran.codegen.compile import compile_source
+from symgran.runtime.compile import compile_source
 
 SPECIAL = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, -5e-324, 2.2250738585072014e-308, 2.225073858507201e-308,
            1.7976931348623157e308, 1.0, 0.1, 0.2, 0.3, 1 / 3, 2 / 3, 1e16, 1e15, 9999999999999998.0,
@@ -41,9 +40,10 @@ def test_the_c_formatter_is_repr_on_every_kind_of_double():
 def test_a_broken_formatter_is_caught(tmp_path, monkeypatch):
     """Move the switch to exponent form by one place: the same comparison must fail."""
     monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
-    src = (Path(fast_csv.__file__).with_name("shortest_decimal.c")).read_text()
-    assert "decpt > 16" in src
-    lib = ctypes.CDLL(str(compile_source(fast_csv._tables() + src.replace("decpt > 16", "decpt > 15"), "broken")))
+    from symgran.native.sources import csv_formatter_text
+    src = csv_formatter_text()
+    assert src.count("decpt > 16") == 1
+    lib = ctypes.CDLL(str(compile_source(src.replace("decpt > 16", "decpt > 15"), "broken")))
     values = np.array([1234567890123456.0, 0.5, 1e16])
     out = ctypes.create_string_buffer(32 * 3)
     lengths = np.zeros(3, dtype=np.intc)
@@ -80,9 +80,7 @@ def test_trajectory_csv_is_the_same_bytes_with_and_without_c(model, tmp_path, mo
     assert (tmp_path / "c.csv").read_bytes() == (tmp_path / "py.csv").read_bytes()
 
 
-def test_without_a_compiler_the_csv_is_formatted_in_python_and_says_so(tmp_path, monkeypatch):
-    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
-    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+def test_without_a_compiler_the_csv_is_formatted_in_python_and_says_so(no_compiled_c):
     fast_csv._library.cache_clear()
     try:
         with pytest.warns(RuntimeWarning, match="CSV values are formatted in Python"):

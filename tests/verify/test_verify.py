@@ -28,6 +28,7 @@ def printed_results():
     return by_name(verify("granular_as_printed", samples=50_000))
 
 
+@pytest.mark.slow
 def test_every_check_passes_for_granular(granular_results):
     for name, r in granular_results.items():
         assert r.status == PASS, (name, r.where)
@@ -46,6 +47,7 @@ def test_falsification_hits_every_branch(granular_results):
     assert all(f > 0.01 for f in r.data["branch_fractions"].values())
 
 
+@pytest.mark.slow
 def test_printed_model_fails_dissipation_with_a_confirmed_counterexample(printed_results):
     assert printed_results["dissipation certificate"].status == FAIL
     assert "not identically 0" in printed_results["dissipation certificate"].where
@@ -87,6 +89,7 @@ BROKEN = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(BROKEN))
 def test_broken_model_is_caught_by_name(tmp_path, case):
     old, new, check = BROKEN[case]
@@ -96,6 +99,7 @@ def test_broken_model_is_caught_by_name(tmp_path, case):
     assert results["generated code matches derivation"].status == PASS
 
 
+@pytest.mark.slow
 def test_typed_stress_fails_in_the_expanded_branch_only(tmp_path):
     old, new, _ = BROKEN["T' typed with phi_s/(1 - eps_v)"]
     src, out = broken_model(tmp_path, old, new)
@@ -105,6 +109,7 @@ def test_typed_stress_fails_in_the_expanded_branch_only(tmp_path):
     assert "expansion" in r.where and "compression" not in r.where
 
 
+@pytest.mark.slow
 def test_flipped_a3_is_also_found_numerically(tmp_path):
     old, new, _ = BROKEN["flipped a3 term of (28)"]
     src, out = broken_model(tmp_path, old, new)
@@ -113,6 +118,7 @@ def test_flipped_a3_is_also_found_numerically(tmp_path):
     assert "confirmed at 50 digits" in results["falsification D >= 0"].where
 
 
+@pytest.mark.slow
 def test_hand_edited_wrong_derivative_fails_the_jacobian_check(tmp_path):
     out = tmp_path / "generated"
     shutil.copytree(default_generated_dir(), out)
@@ -133,6 +139,7 @@ def test_hand_edited_wrong_derivative_fails_the_jacobian_check(tmp_path):
     assert results["generated code matches derivation"].status == FAIL
 
 
+@pytest.mark.slow
 def test_the_c_check_passes_and_catches_a_hand_edited_c_file(tmp_path, granular_results, monkeypatch):
     r = granular_results["numpy and generated C agree"]
     assert r.status == PASS and r.worst < 1.0        # the worst ratio to each function's tolerance
@@ -206,9 +213,8 @@ def test_without_an_extended_long_double_the_c_check_compares_c_with_numpy(monke
     assert wrong.status == FAIL and "stress output 0" in wrong.where
 
 
-def test_without_a_compiler_the_c_check_is_not_run_and_says_why(tmp_path, monkeypatch):
-    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path))
-    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+@pytest.mark.slow
+def test_without_a_compiler_the_c_check_is_not_run_and_says_why(no_compiled_c):
     results = by_name(verify("granular", samples=20_000))
     r = results["numpy and generated C agree"]
     assert r.status == NOT_RUN and "cannot run the C compiler" in r.where
@@ -240,6 +246,7 @@ def test_sign_procedure_uses_lemmas_and_refuses_what_it_cannot_prove():
     assert nonnegative(b[0] - b[1], lemmas).unproved is not None
 
 
+@pytest.mark.slow
 def test_cli_exit_codes_and_json():
     ok = subprocess.run([sys.executable, "-m", "symgran", "verify", "--json", "--samples", "20000"],
                         capture_output=True, text=True)

@@ -1,0 +1,94 @@
+"""The C texts of symgran's compiled libraries, and where a library built at install lives.
+
+Two kinds of library, each one C text:
+
+* a model's library, ``<model>_lib``: the generated kernels (``generated/<model>_c.c``), the fused
+  implicit step (``dense_lu.c``, ``material_point.c``) and the CasADi external wrappers
+  (``casadi_external.c``), joined by the defines that name the model's kernels, and the sha256 of
+  the kernels' text, so that a library is used only for the text it was built from;
+* the CSV formatter, ``shortest_decimal``: Ryu's power-of-5 tables, computed exactly here, and
+  ``shortest_decimal.c``.
+
+The package build (``setup.py``) compiles both for the models that ship, beside their modules, so
+that nothing is compiled at first use; ``runtime.compile`` builds the same texts into the cache for
+a model in a user folder, or for a packaged model regenerated after the install.  This module uses
+the standard library only: the build loads it by path, before numpy or symgran are importable.
+"""
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib.machinery
+from pathlib import Path
+
+__all__ = ["CSV_STEM", "csv_formatter_text", "installed_library", "kernels_digest", "model_library_stem",
+           "model_library_text", "parameter_count"]
+
+HERE = Path(__file__).resolve().parent
+CSV_STEM = "shortest_decimal"
+
+
+def model_library_stem(model_name: str) -> str:
+    return f"{model_name}_lib"
+
+
+def kernels_digest(kernels_text: str) -> str:
+    """sha256 of a generated C text, which a model's library carries as ``<model>_kernels_sha256``."""
+    return hashlib.sha256(kernels_text.encode()).hexdigest()
+
+
+def model_library_text(model_name: str, kernels_text: str, n_p: int) -> str:
+    """One translation unit: the kernels, then the fused step and the externals on them."""
+    m = model_name
+    return (kernels_text
+            + f'\nconst char {m}_kernels_sha256[] = "{kernels_digest(kernels_text)}";\n'
+            + f"\n#define SG_INELASTIC_JAC {m}_inelastic_jac\n#define SG_RATE_PARTS {m}_rate_parts\n"
+              f"#define SG_STRESS_JAC {m}_stress_jac\n#define SG_STEP_NAME {m}_material_point_step\n"
+            + (HERE / "dense_lu.c").read_text() + (HERE / "material_point.c").read_text()
+            + f"\n#define SG_NP {int(n_p)}\n#define SG_EXT(name) {m}_##name\n#define SG_RHS {m}_rhs\n"
+              f"#define SG_RHS_JAC {m}_rhs_jac\n#define SG_RHS_JAC_P {m}_rhs_jac_p\n"
+              f"#define SG_STRESS {m}_stress\n#define SG_STRESS_JAC_P {m}_stress_jac_p\n"
+              f"#define SG_STRESS_RATE {m}_stress_rate\n#define SG_STRESS_RATE_JAC {m}_stress_rate_jac\n"
+              f"#define SG_ENERGETICS {m}_energetics\n#define SG_ENERGETICS_JAC {m}_energetics_jac\n"
+            + (HERE / "casadi_external.c").read_text())
+
+
+def parameter_count(numpy_module: Path) -> int:
+    """len(PARAMETER_NAMES) of a generated numpy module, read without importing it."""
+    tree = ast.parse(Path(numpy_module).read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "PARAMETER_NAMES" for t in node.targets):
+            return len(ast.literal_eval(node.value))
+    raise ValueError(f"{numpy_module}: no PARAMETER_NAMES")
+
+
+def _split(value):
+    mask = (1 << 64) - 1
+    return f"{{{value & mask}u, {value >> 64}u}}"
+
+
+def csv_formatter_text() -> str:
+    """Ryu's tables -- 5^i scaled to 125 bits (i < 326), and 2^(len(5^i) - 1 + 125) / 5^i + 1
+    (i < 342) -- in front of ``shortest_decimal.c``."""
+    pow5, inv = [], []
+    for i in range(326):
+        p = 5 ** i
+        shift = p.bit_length() - 125
+        pow5.append(_split(p >> shift if shift >= 0 else p << -shift))
+    for i in range(342):
+        p = 5 ** i
+        inv.append(_split((1 << (p.bit_length() - 1 + 125)) // p + 1))
+    return ("#include <stdint.h>\n"
+            f"static const uint64_t SG_POW5_SPLIT[326][2] = {{{', '.join(pow5)}}};\n"
+            f"static const uint64_t SG_POW5_INV_SPLIT[342][2] = {{{', '.join(inv)}}};\n"
+            + (HERE / "shortest_decimal.c").read_text())
+
+
+def installed_library(folder: Path, stem: str) -> Path | None:
+    """The library ``_<stem>`` that the package build put in ``folder`` (an extension module's file
+    name, e.g. ``_granular_lib.cpython-311-x86_64-linux-gnu.so``), or None."""
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = Path(folder) / f"_{stem}{suffix}"
+        if path.exists():
+            return path
+    return None
