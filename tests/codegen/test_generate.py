@@ -22,10 +22,12 @@ def run_cli(*args, env_extra=None):
                           cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_generated_files_are_current():
     assert check_models(default_derivations_dir(), default_generated_dir()) == []
 
 
+@pytest.mark.slow
 def test_regeneration_is_byte_identical_across_processes_and_hash_seeds(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     r1 = run_cli("generate", "granular", "--out", str(a), env_extra={"PYTHONHASHSEED": "123"})
@@ -45,6 +47,7 @@ def test_header_names_source_hash_versions_and_command():
     assert "command: symgran generate" in text
 
 
+@pytest.mark.slow
 def test_check_names_a_hand_edited_file(tmp_path):
     out = tmp_path / "gen"
     assert run_cli("generate", "granular", "--out", str(out)).returncode == 0
@@ -56,6 +59,7 @@ def test_check_names_a_hand_edited_file(tmp_path):
     assert "granular_casadi.py" not in r.stderr
 
 
+@pytest.mark.slow
 def test_check_names_a_hand_edited_c_file_and_an_orphan(tmp_path):
     out = tmp_path / "gen"
     assert run_cli("generate", "granular", "--out", str(out)).returncode == 0
@@ -67,6 +71,7 @@ def test_check_names_a_hand_edited_c_file_and_an_orphan(tmp_path):
     assert "granular_c.c: stale" in r.stderr and "old_model_c.c: orphaned" in r.stderr
 
 
+@pytest.mark.slow
 def test_check_fails_when_a_derivation_changes(tmp_path):
     src = tmp_path / "derivations"
     src.mkdir()
@@ -136,6 +141,7 @@ ALPHA2_VARIANT = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.slow
 def test_user_model_in_a_temporary_folder_needs_no_toolkit_change(tmp_path):
     src = tmp_path / "mymodels"
     src.mkdir()

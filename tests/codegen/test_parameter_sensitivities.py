@@ -1,6 +1,7 @@
 """df/dp, the parameter sensitivities (calibration): against CasADi AD and finite differences."""
 import casadi as ca
 import numpy as np
+import pytest
 
 from tests.conftest import table5_state, unimodular
 
@@ -55,6 +56,7 @@ def test_df_dp_matches_central_differences(model, P):
         assert np.max(np.abs(J[:, :, j] - fd)) <= 1e-5 * scale, name
 
 
+@pytest.mark.slow
 def test_c_df_dp_is_numpy(model, P):
     X, L = _states()
     a = model.numpy.rhs_jac_p(X, L, P)

@@ -225,6 +225,7 @@ def test_cli_writes_csv_and_png(tmp_path):
     assert r.returncode == 2 and "fig7: not available; available: fig1, fig2, fig3, fig4, fig5, fig6" in r.stderr
 
 
+@pytest.mark.slow
 def test_cli_all_in_two_processes_writes_the_same_bytes_as_in_one(tmp_path):
     outputs = {}
     for jobs in (1, 2):

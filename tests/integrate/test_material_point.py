@@ -82,6 +82,7 @@ def test_tangent_matches_finite_differences_of_the_whole_step(kernels, model, P,
     np.testing.assert_allclose(r.dT_dL[0], fdT, rtol=1e-5, atol=1e-6 * np.max(np.abs(fdT)))
 
 
+@pytest.mark.slow
 def test_first_order_convergence_under_step_refinement(kernels, model, P):
     """Shear reversal from the mirrored steady state (the Fig. 3 start): error ~ h."""
     x0 = table5_state(mirror=True)
