@@ -2,6 +2,7 @@
 
     python bench/run.py            # full run: prints the table, writes bench/results.json
     python bench/run.py --quick    # tiny sizes, one repetition: proves that it runs (the test suite uses it)
+    python bench/run.py --markdown # render bench/results.json into docs/performance.md
 
 Every ratio is measured side by side in the same run, as the median of repeated
 runs (the machines are shared and noisy).  A speed ratio against the
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import statistics
@@ -29,10 +29,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import handwritten as hw  # noqa: E402
+import report  # noqa: E402
 
 from symgran import Model  # noqa: E402
-from symgran.codegen.compile import CompileError, compile_functions  # noqa: E402
-from symgran.drivers import step_library  # noqa: E402
+from symgran.runtime.compile import CompileError, compile_functions  # noqa: E402
 from symgran.examples import paper  # noqa: E402
 from symgran.integrate.material_point import material_point_update  # noqa: E402
 from symgran.runtime.forked import available_cores  # noqa: E402
@@ -54,12 +54,9 @@ def median_time(fn, repeat, number=1):
 
 
 def warm_up(fn):
-    """Run ``fn`` until what it builds is compiled and cached ("compiled code cached"): a structure's
-    step library is compiled once its runs made ``COMPILE_AFTER_RHS_CALLS`` rhs calls, each build (a
-    fresh Model, a new process) counting ``BUILD_COUNTS_AS_RHS_CALLS``, so this many runs are enough
-    for every structure a run builds."""
-    for _ in range(math.ceil(step_library.COMPILE_AFTER_RHS_CALLS / step_library.BUILD_COUNTS_AS_RHS_CALLS)):
-        fn()
+    """One run before the timed ones: imports done, files in the page cache.  Nothing a run computes
+    depends on an earlier run (the C is compiled at install), so one is enough."""
+    fn()
 
 
 def interleaved_median_times(fns, repeat):
@@ -212,6 +209,42 @@ def end_to_end(repeat, figures, process_figure="all"):
     return rows
 
 
+def fresh_install(repeat, process_figure="all"):
+    """``symgran paper <figure> --no-plots`` as a process right after a fresh install, and warm.
+
+    symgran is installed afresh (``pip install --no-deps --target``: the package build compiles its
+    C and pip compiles its bytecode, as for a user) into a folder of its own, beside this
+    environment's dependencies, with an empty ``SYMGRAN_CACHE``; its first run is timed, then the
+    median of ``repeat`` warm runs, in this one benchmark run.  The cache must still be empty
+    afterwards: nothing is compiled at first use.
+    """
+    root = HERE.parent
+    with tempfile.TemporaryDirectory() as tmp:
+        site, cache, out = Path(tmp) / "site", Path(tmp) / "cache", Path(tmp) / "out"
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site),
+                        str(root)], check=True, capture_output=True)
+        install_seconds = time.perf_counter() - t
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env.update(PYTHONPATH=str(site), SYMGRAN_CACHE=str(cache))
+        where = subprocess.run([sys.executable, "-c", "import symgran; print(symgran.__file__)"], cwd=tmp, env=env,
+                               check=True, capture_output=True, text=True).stdout.strip()
+        if not Path(where).is_relative_to(site):
+            raise RuntimeError(f"fresh_install: the fresh install is not the one imported ({where})")
+        cmd = [sys.executable, "-m", "symgran", "paper", process_figure, "--out", str(out), "--no-plots"]
+
+        def process():
+            subprocess.run(cmd, cwd=tmp, env=env, check=True, capture_output=True)
+        t = time.perf_counter()
+        process()
+        first = time.perf_counter() - t
+        warm = median_time(process, repeat)
+        compiled = sorted(p.name for p in cache.iterdir()) if cache.exists() else []
+    return {"figure": f"symgran paper {process_figure} --no-plots (process)", "install_seconds": install_seconds,
+            "first_run_seconds": first, "warm_seconds": warm, "first_over_warm": first / warm,
+            "compiled_at_first_run": compiled}
+
+
 # -- 5, 6: the hand-written implementation at equal accuracy --------------------------------------
 
 def _columns_symgran(traj):
@@ -262,15 +295,8 @@ def _forget_built_steps(model):
 
 def comparison(model, figures, repeat, hw_rtols):
     rows = []
-    # the same, with no step's ODE compiled into one library (drivers.step_library): what that saves
-    uncompiled = Model(model.name, model.directory, model.det_tol, compile_steps=False)
-    # the same, with the compiled steps on CasADi's CVODES, not the C driver (drivers.native_cvode)
-    casadi_cvodes = Model(model.name, model.directory, model.det_tol, native_steps=False)
     with tempfile.TemporaryDirectory() as tmp:
         for fig in figures:
-            # first compile what the figure's runs compile, so that the errors below are those of the
-            # runs timed (a compiled step runs on the C driver, whose steps differ from CasADi's)
-            warm_up(lambda: (_forget_built_steps(model), _symgran_case(model, fig)))
             ref = _symgran_case(model, fig, rtol=REFERENCE_RTOL, atol=1e-14)
             default_err = max(_error(v, ref[k]) for k, v in _symgran_case(model, fig).items())
             for sym_rtol in hw_rtols + [1e-10, 3e-11]:   # symgran too at the loosest tolerance accurate enough
@@ -285,9 +311,9 @@ def comparison(model, figures, repeat, hw_rtols):
             warm_up(run_symgran)
             # symgran's runs take a fraction of a second, so a burst of load on this shared machine
             # moves a median of three; nine cost little (the hand-written run takes seconds)
-            t_sym, t_sym_sx, t_sym_uncompiled, t_sym_cvodes = interleaved_median_times(
-                [run_symgran, lambda: run_symgran(graph="sx"), lambda: run_symgran(m=uncompiled),
-                 lambda: run_symgran(m=casadi_cvodes)], 3 * repeat)
+            # beside the default (CVODES and IDAS on the compiled C), the SX graph that runs without a
+            # compiler: what the compiled route gains
+            t_sym, t_sym_sx = interleaved_median_times([run_symgran, lambda: run_symgran(graph="sx")], 3 * repeat)
             chosen = None
             for rtol in hw_rtols:               # the loosest tolerance that reaches the accuracy
                 counter = hw.Counter(budget=HANDWRITTEN_BUDGET)
@@ -301,8 +327,6 @@ def comparison(model, figures, repeat, hw_rtols):
                 if err <= ACCURACY:
                     break
             row = {"figure": fig, "symgran_seconds": t_sym, "symgran_sx_seconds": t_sym_sx,
-                   "symgran_uncompiled_steps_seconds": t_sym_uncompiled,
-                   "symgran_casadi_cvodes_seconds": t_sym_cvodes,
                    "symgran_error": sym_err, "symgran_rtol": sym_rtol,
                    "symgran_default_tolerance_error": default_err}
             if chosen and chosen.get("error") is not None:
@@ -330,8 +354,6 @@ def comparison(model, figures, repeat, hw_rtols):
     if ok:
         rows.append({"figure": "together", "symgran_seconds": sum(r["symgran_seconds"] for r in ok),
                      "symgran_sx_seconds": sum(r["symgran_sx_seconds"] for r in ok),
-                     "symgran_uncompiled_steps_seconds": sum(r["symgran_uncompiled_steps_seconds"] for r in ok),
-                     "symgran_casadi_cvodes_seconds": sum(r["symgran_casadi_cvodes_seconds"] for r in ok),
                      "handwritten_seconds": sum(r["handwritten_seconds"] for r in ok),
                      "ratio": sum(r["handwritten_seconds"] for r in ok) / sum(r["symgran_seconds"] for r in ok),
                      "equal_accuracy": all(r["equal_accuracy"] for r in ok)})
@@ -345,7 +367,8 @@ def _fmt(v, spec=".3g"):
 
 
 def print_table(results):
-    results = {"evaluations": [], "implicit_step": [], "end_to_end": [], "comparison": [], **results}
+    results = {"evaluations": [], "implicit_step": [], "end_to_end": [], "fresh_install": [], "comparison": [],
+               **results}
     print(f"machine: {results['machine']}")
     print("\n1. one material point, per evaluation [us]")
     print(f"{'':10s} {'numpy':>10s} {'casadi SX':>10s} {'CasADi C':>10s} {'gen. C':>10s}")
@@ -375,16 +398,16 @@ def print_table(results):
     for r in results["end_to_end"]:
         jobs = f"{r['jobs']} process{'es' if r['jobs'] > 1 else ''}" if "jobs" in r else ""
         print(f"{r['figure']:32s} {'plots' if r['plots'] else 'no plots':9s} {_fmt(r['seconds']):>8s}  {jobs}")
+    for r in results.get("fresh_install", []):
+        print(f"\n4b. after a fresh install ({_fmt(r['install_seconds'])} s to install): {r['figure']} first run "
+              f"{_fmt(r['first_run_seconds'])} s, warm {_fmt(r['warm_seconds'])} s, first/warm "
+              f"{_fmt(r['first_over_warm'])}; compiled at first run: {', '.join(r['compiled_at_first_run']) or 'nothing'}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
-    print("   (symgran s: CVODES/IDAS on the compiled graph, as by default; SX s: the same on the SX graph;")
-    print("    no lib s: the compiled graph with no step's ODE compiled into one library;")
-    print("    CVODES s: the compiled steps on CasADi's CVODES instead of symgran's C driver of CVODE)")
-    print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'no lib s':>8s} {'CVODES s':>8s} {'error':>9s} {'rtol':>7s} "
+    print("   (symgran s: CVODES/IDAS on the compiled C, as by default; SX s: the same on the SX graph)")
+    print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'error':>9s} {'rtol':>7s} "
           f"{'hand s':>9s} {'error':>9s} {'rtol':>7s} {'calls':>7s} {'us/call':>8s} {'ratio':>7s}")
     for r in results["comparison"]:
-        times = (f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
-                 f"{_fmt(r.get('symgran_uncompiled_steps_seconds')):>8s} "
-                 f"{_fmt(r.get('symgran_casadi_cvodes_seconds')):>8s} ")
+        times = f"{r['figure']:9s} {_fmt(r['symgran_seconds']):>10s} {_fmt(r.get('symgran_sx_seconds')):>7s} "
         if "handwritten_failure" in r:
             print(times + f"{_fmt(r['symgran_error']):>9s}  "
                   f"hand-written failed: {r['handwritten_failure'][:60]}")
@@ -400,7 +423,7 @@ def print_table(results):
 
 
 def plot_costs(results, png):
-    """Cost per point against N, log-log, for the README."""
+    """Cost per point against N, log-log, for docs/performance.md."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -436,9 +459,17 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes, one repetition (asserts nothing)")
     ap.add_argument("--out", default=str(HERE / "results.json"))
-    ap.add_argument("--only", help="comma-separated sections: evaluations, implicit_step, end_to_end, comparison")
+    ap.add_argument("--only", help="comma-separated sections: evaluations, implicit_step, end_to_end, fresh_install, comparison")
     ap.add_argument("--figures", help="comma-separated paper figures for the comparison (default: all)")
+    ap.add_argument("--markdown", action="store_true",
+                    help="only render the results file (--out) into the Latest results of --doc, and print it")
+    ap.add_argument("--doc", default=str(HERE.parent / "docs" / "performance.md"))
     args = ap.parse_args(argv)
+    if args.markdown:
+        doc = report.write(json.loads(Path(args.out).read_text()), Path(args.doc))
+        print(report.render(json.loads(Path(args.out).read_text())))
+        print(f"wrote {doc}")
+        return 0
     model = Model("granular")
     if args.quick:
         sizes, step_sizes, repeat, figures, hw_rtols = [100], [20], 1, ["fig3"], [1e-6]
@@ -455,6 +486,7 @@ def main(argv=None):
     sections = [("evaluations", lambda: evaluation_costs(model, sizes, repeat)),
                 ("implicit_step", lambda: implicit_step_costs(model, step_sizes, repeat)),
                 ("end_to_end", lambda: end_to_end(repeat, e2e_figures, process_figure)),
+                ("fresh_install", lambda: [fresh_install(max(repeat, 5), process_figure)]),
                 ("comparison", lambda: comparison(model, figures, repeat, hw_rtols))]
     only = set(args.only.split(",")) if args.only else None
     if only and Path(args.out).exists():          # a partial run updates the sections it ran

@@ -5,10 +5,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 
+@pytest.mark.slow
 def test_benchmark_runs_in_quick_mode(tmp_path):
     out = tmp_path / "results.json"
     r = subprocess.run([sys.executable, str(BENCH / "run.py"), "--quick", "--out", str(out)],
@@ -20,6 +22,16 @@ def test_benchmark_runs_in_quick_mode(tmp_path):
     assert {"machine", "evaluations", "implicit_step", "end_to_end", "comparison"} <= set(results)
     fig3 = next(row for row in results["comparison"] if row["figure"] == "fig3")
     assert fig3["symgran_error"] < 1e-6          # the accuracy claim, not a time
+    (fresh,) = results["fresh_install"]
+    assert fresh["compiled_at_first_run"] == []  # a fresh install compiles nothing at first use
+    doc = tmp_path / "performance.md"
+    doc.write_text("# Performance\n\nkept\n\n## Latest results\n\nold numbers\n")
+    r = subprocess.run([sys.executable, str(BENCH / "run.py"), "--markdown", "--out", str(out), "--doc", str(doc)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    text = doc.read_text()
+    assert text.startswith("# Performance\n\nkept\n") and "old numbers" not in text
+    assert "| fig3 |" in text and "not measured" in text      # quick mode measures no N = 1e5
 
 
 def test_the_handwritten_model_is_the_generated_one(model, P):
