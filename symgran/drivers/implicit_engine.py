@@ -24,8 +24,8 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
                       substeps=20, t0=0.0, J0=1.0, gamma0=0.0, tol=1e-10, max_iterations=30):
     """One step (a ``StrainStep``) from (t0, x0); returns a Trajectory like the CasADi drivers."""
     ts = ca.SX.sym("t")
-    Lp_fun = ca.Function("Lp", [ts], [ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v
-                                                  for v in step.L(ts)])])
+    L_t = step.L(ts - t0) if step.clock == "local" else step.L(ts)     # local: time since the step started
+    Lp_fun = ca.Function("Lp", [ts], [ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in L_t])])
     fd = FreeDirections.for_held(held, model.stress_names, directions) if held else None
     x = np.asarray(x0, dtype=float).reshape(8)
     if fd is not None:

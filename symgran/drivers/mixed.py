@@ -53,6 +53,9 @@ class _Step:
         ps, ts = ca.SX.sym("p", n_params), ca.SX.sym("t")
         Lc, tc = ca.SX.sym("L_const", 9), ca.SX.sym("target_const", len(fd.names))
         rec = Recorder(externals)
+        if step.clock != "global":
+            raise ValueError(f"step {step.label!r}: held quantities take L on the global clock (L(t)), not "
+                             f"clock = {step.clock!r}")
         Lp = ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)])
         target = ca.vertcat(*[tg(ts) for tg in targets])
         self.L_values = _constant_values(Lp, 9)

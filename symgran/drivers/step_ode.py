@@ -90,13 +90,14 @@ def _symbols(n_x, n_p):
             ca.SX.sym("L_const", 9))
 
 
-def _coupled_L(cas, step, t, xs, ps, coupling, stress_names, depends, L_const):
+def _coupled_L(cas, step, t, s, xs, ps, coupling, stress_names, depends, L_const):
     """The step's L with the coupling's components set from its states, and its extra rates.
 
-    An L that depends on none of ``depends`` is replaced by the symbols ``L_const``;
-    its values are returned beside it (else None).
+    ``t`` is global time, ``s`` the time since the step started (what a step on the local
+    clock reads).  An L that depends on none of ``depends`` is replaced by the symbols
+    ``L_const``; its values are returned beside it (else None).
     """
-    L = [ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(t)]
+    L = [ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(s if step.clock == "local" else t)]
     if coupling is not None:
         y = xs[10:10 + len(coupling.names)]
         for name, value in coupling.L(y, t).items():
@@ -118,8 +119,8 @@ def _coupled_L(cas, step, t, xs, ps, coupling, stress_names, depends, L_const):
     return Lv, values, [ca.vertcat(*dy), dissipation]
 
 
-def _rates(recorder, step, coupling, stress_names, t, xs, ps, depends, L_const):
-    Lv, values, extra = _coupled_L(recorder, step, t, xs, ps, coupling, stress_names, depends, L_const)
+def _rates(recorder, step, coupling, stress_names, t, s, xs, ps, depends, L_const):
+    Lv, values, extra = _coupled_L(recorder, step, t, s, xs, ps, coupling, stress_names, depends, L_const)
     f = recorder.rhs_expr(xs[:8], Lv, ps)
     ode = ca.vertcat(f, xs[8] * (Lv[0] + Lv[4] + Lv[8]), Lv[1], *extra)
     return ode, Lv, values
@@ -127,9 +128,10 @@ def _rates(recorder, step, coupling, stress_names, t, xs, ps, depends, L_const):
 
 def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
     """One step's ODE in real time t, for tests and for callers with their own integrator: a dae
-    dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x)."""
+    dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x).  A step
+    on the local clock starts at t = 0 here."""
     rec = Recorder(externals)
-    ode, Lv, _ = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, None, None)
+    ode, Lv, _ = _rates(rec, step, coupling, model.stress_names, ts, ts, xs, ps, None, None)
     if externals is None:
         return {"x": xs, "p": ps, "t": ts, "ode": on_sx_graph(model, rec, ode)}, Lv
     return oracle(name, rec, ts, xs, ps, ode), Lv
@@ -137,20 +139,31 @@ def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
 
 def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltStep:
     """The step's integrator over tau in [0, 1] with ``n_out`` equally spaced outputs (built once
-    per structure, output count, graph and options)."""
+    per structure, output count, graph and options).
+
+    The same step object with the same Model and coupling objects is found again without writing
+    its ODE (``step.built``): a repeated path's cycles reuse their steps' objects, so each is built
+    once.
+    """
+    by_object = (id(model), id(coupling), externals is None, n_x, n_out, tuple(sorted(options.items())))
+    known = step.built.get(by_object)
+    if known is not None and known[0] is model and known[1] is coupling:
+        return known[2]
     tau, zs, ps, ta, dl, L_const = _symbols(n_x, len(model.parameter_names))
     offset = reference_state(n_x)
     xs = zs + ca.DM(offset)             # the model's states; CVODES's are zs (``reference_state``)
     ts = ca.SX.sym("t")                 # L(t) and the coupling see a symbol (they may differentiate in t)
+    ss = ca.SX.sym("s")                 # the time since the step started, for a step on the local clock
     rec = Recorder(externals)
-    ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, xs, ps, ca.vertcat(ts, zs), L_const)
+    ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, ss, xs, ps, ca.vertcat(ts, ss, zs),
+                             L_const)
     structure = _structure(rec, ode, Lv)
     key = ("sx" if externals is None else "compiled", tuple(kind for kind, _, _ in rec.calls), structure, n_x,
            n_out, tuple(sorted(options.items())))
 
     def make():
-        in_tau = rec.substitute(ts, ta + tau * dl)
-        ode_tau, L_tau = dl * in_tau(ode), in_tau(Lv)
+        in_tau, in_s = rec.substitute(ts, ta + tau * dl), rec.substitute(ss, tau * dl)
+        ode_tau, L_tau = dl * in_s(in_tau(ode)), in_s(in_tau(Lv))
         p_full = ca.vertcat(ps, ta, dl, L_const)
         grid = np.arange(1, n_out + 1) / n_out
         if externals is None:
@@ -166,7 +179,9 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
                          L_on_grid=None if values is not None else L.map(min(n_out, _L_BLOCK)))
 
     built = remember(model, key, make)
-    return built if values is None else dataclasses.replace(built, L_values=values)
+    built = built if values is None else dataclasses.replace(built, L_values=values)
+    step.built[by_object] = (model, coupling, built)        # holds the model and coupling: their ids stay theirs
+    return built
 
 
 def _structure(recorder, ode, Lv):

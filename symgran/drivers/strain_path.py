@@ -22,7 +22,8 @@ from ..runtime.tensors import sym_matrix
 from .coupling import Coupling
 from .step_ode import build_step, step_dae
 
-__all__ = ["StrainStep", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "step_dae", "CSV_COLUMNS"]
+__all__ = ["StrainStep", "StrainSegments", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "step_dae",
+           "CSV_COLUMNS"]
 
 CSV_COLUMNS = (["t"] + [f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
                + ["T11", "T22", "T33", "T12", "T13", "T23", "p", "J", "gamma",
@@ -30,17 +31,26 @@ CSV_COLUMNS = (["t"] + [f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
                   "phi_c", "eps_v", "I", "kappa", "Gamma", "dissipation", "det_B_minus_1"])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StrainStep:
-    """``L(t)`` returns the 9 components (row-major) for global time t (a CasADi SX)."""
+    """``L(t)`` returns the 9 components (row-major) for global time t (a CasADi SX).
+
+    With ``clock = "local"``, ``L(s)`` takes the time since the step started instead: such a step
+    does not depend on when it runs, so one object serves every cycle of a repeated path, and
+    its integrator is built once: ``built`` holds what ``step_ode.build_step`` built for it.
+    """
 
     duration: float
     L: object
     label: str = ""
+    clock: str = "global"
+    built: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"step {self.label!r}: duration = {self.duration!r} must be finite and > 0")
+        if self.clock not in ("global", "local"):
+            raise ValueError(f"step {self.label!r}: clock = {self.clock!r} must be 'global' or 'local'")
 
 
 def constant(L9):
@@ -192,6 +202,47 @@ def externals_for(model, graph):
     return model.casadi_externals()
 
 
+class StrainSegments:
+    """Strain-rate steps run one after another from a state: the rows of each, raw.
+
+    What does not change between steps -- the checked parameters, the externals, the
+    integrator options, the coupling -- is set up once; ``advance`` integrates one step and
+    returns its states and L on the step's output grid.  The outputs (stress, diagnostics) of
+    all rows are computed once, at the end (``partial_trajectory``), so a path of many steps
+    costs its integrations and no more.  States: the model's, then J, gamma, the coupling's
+    and ``dissipated``.
+    """
+
+    def __init__(self, model: Model, P, rtol=1e-10, atol=1e-12, max_num_steps=200_000,
+                 coupling: Coupling | None = None, graph="auto"):
+        self.model, self.P, self.coupling = model, P, coupling
+        self.externals = externals_for(model, graph)
+        self.extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
+        self.n_x = 10 + len(self.extra_names)
+        self.options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)}
+
+    def initial(self, x0, J0=1.0, gamma0=0.0, dissipated0=0.0):
+        """The full state vector at a path's start."""
+        extra = [] if self.coupling is None else [*self.coupling.y0, dissipated0]
+        return np.concatenate([x0, [J0, gamma0], extra])
+
+    def build(self, step, n_out):
+        return build_step(self.model, self.externals, step, self.coupling, self.n_x, n_out, self.options)
+
+    def advance(self, state, step, t_start, n_out):
+        """(states (n_out, n_x), L (n_out, 9)) at the n_out outputs of ``step`` from ``state`` at
+        ``t_start``; a failed integration raises RuntimeError."""
+        built = self.build(step, n_out)
+        P_full = built.parameters(self.P, t_start, step.duration)
+        sol = built.run(state, P_full)
+        return sol, built.L_values_on_grid(sol, P_full)
+
+    def L_at_start(self, state, step, t_start, n_out):
+        built = self.build(step, n_out)
+        return call_into(built.L, {"t": 0.0, "x": state, "p": built.parameters(self.P, t_start, step.duration)},
+                         ["L"])["L"]
+
+
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
                     max_num_steps=200_000, coupling: Coupling | None = None, J0=1.0, gamma0=0.0,
                     dissipated0=0.0, graph="auto") -> Trajectory:
@@ -213,29 +264,24 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
-    externals = externals_for(model, graph)
+    run = StrainSegments(model, P, rtol, atol, max_num_steps, coupling, graph)
+    extra_names = run.extra_names
     total = sum(s.duration for s in steps)
-    n_extra = 0 if coupling is None else len(coupling.names) + 1
-    extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
-    n_x = 10 + n_extra
-    options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)}
-    state = np.concatenate([x0, [J0, gamma0], [] if coupling is None else [*coupling.y0, dissipated0]])
+    state = run.initial(x0, J0, gamma0, dissipated0)
     T_out, X_out, L_out, S_out = [np.array([t0])], [state[None]], [], [np.array([0])]
     t_start = t0
     for k, step in enumerate(steps):
         grid = step_grid(step, total, samples, t_start)
-        built = build_step(model, externals, step, coupling, n_x, len(grid), options)
-        P_full = built.parameters(P, t_start, step.duration)
         if k == 0:
-            L_out.append(call_into(built.L, {"t": 0.0, "x": state, "p": P_full}, ["L"])["L"])
+            L_out.append(run.L_at_start(state, step, t_start, len(grid)))
         try:
-            sol = built.run(state, P_full)
+            sol, L = run.advance(state, step, t_start, len(grid))
         except RuntimeError as exc:
             raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
                            extra_names) from exc
         T_out.append(grid)
         X_out.append(sol)
-        L_out.append(built.L_values_on_grid(sol, P_full))
+        L_out.append(L)
         S_out.append(np.full(len(grid), k))
         state = sol[-1]
         t_start = grid[-1]

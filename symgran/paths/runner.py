@@ -2,11 +2,17 @@
 
 Each step (split at table breakpoints, so jumps and kinks restart the
 integrator) runs as one driver call from where the previous ended: strain-rate
-steps on CVODES (``run_strain_path``), steps with held quantities as the
+steps on CVODES (``StrainSegments``), steps with held quantities as the
 index-1 DAE on IDAS (``run_mixed_path``).  ``until`` conditions are located on
 the output grid: the step ends at the first output point where the quantity
 has reached its value (or the state is steady), and the next step starts from
-that computed point.
+that computed point.  A :class:`~symgran.paths.spec.Repeat` runs its steps
+cycle after cycle; its ``until`` is checked at each cycle's end.
+
+The cost is linear in the number of steps run: the rows of every step are
+collected raw and their outputs computed once at the end; a strain-rate step
+that does not read global time runs on the local clock, so its sub-steps are
+the same objects in every cycle and their integrators are built once.
 """
 from __future__ import annotations
 
@@ -16,15 +22,16 @@ import casadi as ca
 import numpy as np
 
 from ..calibrate import table5_state
-from ..drivers import PathError, StrainStep, Trajectory, run_strain_path
+from ..drivers import PathError, StrainStep, Trajectory
 from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
 from ..drivers.rates import FreeDirections
 from ..drivers.implicit_engine import run_implicit_step
+from ..drivers.strain_path import StrainSegments, partial_trajectory
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .progress import Progress
-from .spec import INITIAL_KEYS, L_NAMES, Path, PathSpecError, Table
+from .spec import INITIAL_KEYS, L_NAMES, Expression, Path, PathSpecError, Repeat, Table
 
 __all__ = ["ENGINES", "DEFAULT_ENGINE", "PathResult", "run_path", "initial_state"]
 
@@ -76,9 +83,8 @@ def initial_state(model: Model, P, initial: dict, source=""):
 
 
 def _parameters(model, path):
-    from .toml_reader import section_line
     for key, value in path.parameters.items():
-        line = section_line(path.lines, "parameters", key) if path.lines else None
+        line = path.positions.section_line("parameters", key) if path.positions is not None else None
         at = f"{path.source}:{line}" if line else (path.source or "path")
         try:
             model.parameters({key: value})
@@ -87,18 +93,31 @@ def _parameters(model, path):
     return model.parameters(path.parameters)
 
 
-def _L_function(step, pieces_L, t_step, t_a, t_b):
-    """L(t) for one sub-step: prescribed components, J(t), spins; the rest 0 (or freed)."""
-    def L_of(ts):
+def _local(pieces_L):
+    """Whether a sub-step's prescriptions read only the time since the step started (no `t`)."""
+    return not any(isinstance(v, Expression) for v in pieces_L.values())
+
+
+def _L_function(step, pieces_L, t_step, t_a, t_b, local):
+    """L for one sub-step [t_a, t_b] of a step that started at t_step: prescribed components, J, spins;
+    the rest 0 (or freed).  ``local``: a function of the time s since the sub-step started (the
+    same for every cycle), else of global time t."""
+    a = t_a - t_step
+
+    def L_of(clock):
         L = [ca.SX(0.0) for _ in range(9)]
         for key, v in pieces_L.items():
-            t_start, dur = (t_a, t_b - t_a) if isinstance(step.L[key], Table) else (t_step, step.duration)
-            value = v.expr(ts, t_start, dur)
+            if local:     # s since the sub-step start; a table's piece spans the sub-step, the rest the step
+                value = v.expr(clock, 0.0, t_b - t_a) if isinstance(step.L[key], Table) else \
+                    v.expr(clock + a, 0.0, step.duration)
+            else:
+                t_start, dur = (t_a, t_b - t_a) if isinstance(step.L[key], Table) else (t_step, step.duration)
+                value = v.expr(clock, t_start, dur)
             if key in L_NAMES:
                 L[L_NAMES.index(key)] = value
             elif key == "J":
                 Jt = ca.SX(value) if isinstance(value, float) else value
-                rate = ca.jacobian(Jt, ts) / Jt / 3
+                rate = ca.jacobian(Jt, clock) / Jt / 3
                 for k in (0, 4, 8):
                     L[k] = rate
             else:       # spin W_ij: L_ij = W, L_ji = -W on top of the freed symmetric part
@@ -150,29 +169,215 @@ def _windows(step, n_windows=10):
     return out
 
 
-def _run_piece(model, P, path, step, sub, x, y, t_step, kw, engine):
-    """One sub-step on the engine's driver: IDAS with held quantities, CVODES otherwise (or `implicit`)."""
-    names = tuple(step.held)
-    fd = FreeDirections.for_held(names, model.stress_names,
-                                 [step.free[h] for h in names] if step.free else None) if names else None
-    targets = None
-    if names:
-        values0 = fd.weights @ np.asarray(model.numpy.stress(x, P))
-        targets = {h: (lambda tg, v0: (lambda ts: ca.SX(0.0) + tg.target(v0, ts, t_step, step.duration)))(
-            step.held[h], float(values0[k])) for k, h in enumerate(names)}
-    if engine == "implicit":
-        if path.block is not None:
-            raise PathSpecError(f"{path.source or 'path'}: the block coupling runs on engine casadi only")
-        return run_implicit_step(model, x, sub, P, held=names, directions=fd.E if step.free else None,
-                                 targets=targets, samples=kw["samples"], substeps=path.substeps, t0=kw["t0"],
-                                 J0=kw["J0"], gamma0=kw["gamma0"])
-    if names:
-        return run_mixed_path(model, x, [sub], held=names, directions=fd.E if step.free else None,
-                              targets=targets, **kw)
-    if path.block is None:
-        return run_strain_path(model, x, [sub], **kw)
-    return run_strain_path(model, x, [sub], coupling=sliding_block(path.block.H, path.block.rho_b, y[1], y[0]),
-                           dissipated0=y[2], **kw)
+class _Run:
+    """One path's run: the state carried from step to step and the raw rows computed so far."""
+
+    def __init__(self, path, model, P, engine, x0, bar):
+        self.path, self.model, self.P, self.engine, self.bar = path, model, P, engine, bar
+        self.total = sum(s.duration for s in path.steps)
+        block = path.block
+        self.coupling = None if block is None else sliding_block(block.H, block.rho_b, block.udot0, block.u0)
+        kw = {"atol": path.atol, "coupling": self.coupling}
+        if path.rtol is not None:
+            kw["rtol"] = path.rtol
+        self.strain = StrainSegments(model, P, **kw)
+        self.state = self.strain.initial(np.asarray(x0, dtype=float))          # x, J, gamma (, u, u', dissipated)
+        self.t = 0.0
+        self.T, self.X, self.L, self.S, self.C = [np.array([0.0])], [self.state[None]], [], [np.array([0])], []
+        self.cycles = ()              # the cycle numbers of the repeats being run, outermost first
+        self.number = -1              # the number of the step being run, in the order the steps run
+        self.notes = []
+        self._sub_steps = {}          # (id(step), a, b) -> (step, StrainStep on the local clock): one per cycle
+        self.nested = _nested(path.steps)
+
+    # -- rows -----------------------------------------------------------------------------------------
+    def _append(self, t, X, L):
+        if not self.L:        # the path's first row: L at its start, from the first piece
+            self.L.append(np.asarray(self._L_start, dtype=float).reshape(1, 9))
+        self.T.append(t)
+        self.X.append(X)
+        self.L.append(L)
+        self.S.append(np.full(len(t), self.number))
+        self.C.append(np.tile(np.asarray(self.cycles + (0,) * (2 - len(self.cycles)), dtype=float), (len(t), 1)))
+        self.state, self.t = X[-1], float(t[-1])
+
+    def trajectory(self, extra_rows=None):
+        """Everything computed so far (and ``extra_rows`` = (t, X, L) of a failed piece) as a Trajectory."""
+        T, X, L, S, C = list(self.T), list(self.X), list(self.L), list(self.S), list(self.C)
+        if not L:
+            L = [np.zeros((1, 9))]
+        if extra_rows is not None and len(extra_rows[0]):
+            t, x, l = extra_rows
+            T.append(t), X.append(x), L.append(l), S.append(np.full(len(t), self.number))
+            C.append(np.tile(np.asarray(self.cycles + (0,) * (2 - len(self.cycles)), dtype=float), (len(t), 1)))
+        traj = partial_trajectory(self.model, self.P, T, X, L, S, self.strain.extra_names)
+        cyc = np.concatenate([np.zeros((1, 2))] + C)
+        traj.columns["step"] = traj.step_index + 1.0
+        traj.columns["cycle"] = cyc[:, 0]
+        extra = traj.extra_columns + ("step", "cycle")
+        if self.nested:
+            traj.columns["inner_cycle"] = cyc[:, 1]
+            extra += ("inner_cycle",)
+        traj.extra_columns = extra
+        return traj
+
+    # -- steps and repeats -------------------------------------------------------------------------------
+    def run(self, node, index, chain, samples_per_s=None):
+        if isinstance(node, Repeat):
+            self.repeat(node, index, chain)
+        else:
+            self.step(node, index, chain, samples_per_s)
+
+    def repeat(self, rep, index, chain):
+        per_s = None if rep.samples is None else rep.samples / rep.cycle_duration
+        previous = self.state[:8].copy()
+        start = self.state.copy()
+        for cycle in range(1, rep.count + 1):
+            self.cycles = self.cycles + (cycle,)
+            try:
+                for k, node in enumerate(rep.steps):
+                    self.run(node, index + (k,), chain + (node,), per_s)
+            finally:
+                self.cycles = self.cycles[:-1]
+            if rep.until and self._cycle_ends_repeat(rep, previous, start):
+                return
+            previous = self.state[:8].copy()
+        if rep.until:
+            self.notes.append(f"{self.path.where_of(index, chain, self.cycles)(None)}: until {rep.until} was not "
+                              f"reached in {rep.count} cycles")
+
+    def _cycle_ends_repeat(self, rep, previous, start):
+        for key, value in rep.until.items():
+            if key == "steady_cycle":
+                tols = value if isinstance(value, dict) else {n: value for n in self.model.state_names}
+                change = {n: abs(self.state[self.model.state_names.index(n)] - previous[
+                    self.model.state_names.index(n)]) for n in tols}
+                if all(change[n] <= tols[n] for n in tols):
+                    return True
+            else:
+                first, last = self._value(key, start), self._value(key, self.state)
+                if first != value and np.sign(last - value) != np.sign(first - value):
+                    return True
+        return False
+
+    def _value(self, column, state):
+        """A CSV column at one full state (at the L of the last row)."""
+        names = {"J": 8, "gamma": 9, **{n: k for k, n in enumerate(self.model.state_names)}}
+        if column in names:
+            return float(state[names[column]])
+        if column == "t":
+            return self.t
+        one = partial_trajectory(self.model, self.P, [np.array([self.t])], [state[None]], [self.L[-1][-1:]],
+                                 [np.array([0])], self.strain.extra_names)
+        return float(one.columns[column][0])
+
+    def step(self, step, index, chain, samples_per_s=None):
+        self.number += 1
+        where = self.path.where_of(index, chain, self.cycles)
+        label = where(None)
+        t_step, reached = self.t, False
+        todo = _windows(step)
+        while todo:
+            a, b, pieces_L, depth = todo.pop(0)
+            t_a, t_b = t_step + a, t_step + b
+            _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[8]), label)
+            if step.samples is not None:
+                n_out = max(1, int(round(step.samples * (b - a) / step.duration)))
+            elif samples_per_s is not None:
+                n_out = max(1, int(round(samples_per_s * (b - a))))
+            else:
+                n_out = max(2, int(round(self.path.samples * (b - a) / self.total)))
+            try:
+                rows = self._piece(step, a, b, pieces_L, t_step, n_out, label)
+            except PathError as exc:
+                if step.until and depth < 8:
+                    # the condition may be met before the failure: retry the window in halves
+                    mid = 0.5 * (a + b)
+                    todo[:0] = [(a, mid, pieces_L, depth + 1), (mid, b, pieces_L, depth + 1)]
+                    continue
+                self.bar.close()
+                raise PathError(f"{label}: {exc}", self.trajectory(getattr(exc, "rows", None))) from exc
+            if step.until:
+                k = _until_index(self._piece_trajectory(rows), step.until)     # 0: the piece's start
+                if k is not None:
+                    reached = True
+                    if k == 0:            # reached where the piece starts: that row is already the last one
+                        break
+                    rows = tuple(r[:k] for r in rows)
+            self._append(*rows)
+            self.bar.update(self.t, label)
+            if reached:
+                break
+        if step.until and not reached:
+            self.notes.append(f"{label}: until {step.until} was not reached within its duration {step.duration!r} s")
+
+    def _piece_trajectory(self, rows):
+        """The piece's rows with its start point first, with every column (for `until`)."""
+        t, X, L = rows
+        return partial_trajectory(self.model, self.P, [np.array([self.t]), t], [self.state[None], X],
+                                  [L[:1], L], [np.zeros(1 + len(t))], self.strain.extra_names)
+
+    def _piece(self, step, a, b, pieces_L, t_step, n_out, label):
+        """(t, X, L) rows of one sub-step, its start excluded; a failure raises PathError with ``.rows``."""
+        path, model, P = self.path, self.model, self.P
+        names = tuple(step.held)
+        t_a = t_step + a
+        grid = t_a + (b - a) * np.arange(1, n_out + 1) / n_out
+        if not names and self.engine != "implicit":
+            local = _local(pieces_L)
+            key = (id(step), a, b)
+            known = self._sub_steps.get(key) if local else None
+            if known is not None and known[0] is step:
+                sub = known[1]
+            else:
+                sub = StrainStep(b - a, _L_function(step, pieces_L, t_step, t_a, t_step + b, local),
+                                 step.label or label, clock="local" if local else "global")
+                if local:
+                    self._sub_steps[key] = (step, sub)
+            if not self.L:
+                self._L_start = self.strain.L_at_start(self.state, sub, t_a, n_out)
+            try:
+                X, L = self.strain.advance(self.state, sub, t_a, n_out)
+            except RuntimeError as exc:
+                err = PathError(f"integration failed after t = {t_a!r}, state {self.state[:8].tolist()}: "
+                                f"{str(exc).splitlines()[0]}", None)
+                err.rows = (np.zeros(0), np.zeros((0, self.strain.n_x)), np.zeros((0, 9)))
+                raise err from exc
+            return grid, X, L
+        sub = StrainStep(b - a, _L_function(step, pieces_L, t_step, t_a, t_step + b, False), step.label or label)
+        fd = FreeDirections.for_held(names, model.stress_names,
+                                     [step.free[h] for h in names] if step.free else None) if names else None
+        targets = None
+        x = self.state[:8]
+        if names:
+            values0 = fd.weights @ np.asarray(model.numpy.stress(x, P))
+            targets = {h: (lambda tg, v0: (lambda ts: ca.SX(0.0) + tg.target(v0, ts, t_step, step.duration)))(
+                step.held[h], float(values0[k])) for k, h in enumerate(names)}
+        kw = dict(p=P, atol=path.atol, samples=n_out, t0=t_a, J0=float(self.state[8]), gamma0=float(self.state[9]))
+        if path.rtol is not None:
+            kw["rtol"] = path.rtol
+        try:
+            if self.engine == "implicit":
+                if path.block is not None:
+                    raise PathSpecError(f"{path.source or 'path'}: the block coupling runs on engine casadi only")
+                traj = run_implicit_step(model, x, sub, P, held=names, directions=fd.E if fd is not None and
+                                         step.free else None, targets=targets, samples=n_out,
+                                         substeps=path.substeps, t0=t_a, J0=kw["J0"], gamma0=kw["gamma0"])
+            else:
+                traj = run_mixed_path(model, x, [sub], held=names, directions=fd.E if step.free else None,
+                                      targets=targets, **kw)
+        except PathError as exc:
+            if exc.partial is not None and len(exc.partial.t) > 1:
+                p = exc.partial
+                exc.rows = (p.t[1:], np.column_stack([p.x, p.J, p.gamma])[1:], p.L[1:])
+            raise
+        if not self.L:
+            self._L_start = traj.L[0]
+        return traj.t[1:], np.column_stack([traj.x, traj.J, traj.gamma])[1:], traj.L[1:]
+
+
+def _nested(steps):
+    return any(isinstance(s, Repeat) and any(isinstance(r, Repeat) for r in s.steps) for s in steps)
 
 
 def run_path(path: Path, engine: str | None = None, model: Model | None = None, progress=None) -> PathResult:
@@ -187,49 +392,9 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
     model = model or Model(path.model)
     P = _parameters(model, path)
     x = initial_state(model, P, path.initial, path.source)
-    total = sum(s.duration for s in path.steps)
-    t, J, gamma = 0.0, 1.0, 0.0
-    y = None if path.block is None else (path.block.u0, path.block.udot0, 0.0)    # u, u', dissipated
-    pieces, numbers, notes = [], [], []
-    bar = progress if progress is not None else Progress(total)
-    for n, step in enumerate(path.steps):
-        label = f"{path.source + ': ' if path.source else ''}step {n + 1}" + (f" ({step.label})" if step.label else "")
-        t_step = t
-        reached = False
-        todo = _windows(step)
-        while todo:
-            a, b, pieces_L, depth = todo.pop(0)
-            t_a, t_b = t_step + a, t_step + b
-            _check_J(step, pieces_L, t_step, t_a, t_b, J, label)
-            sub = StrainStep(b - a, _L_function(step, pieces_L, t_step, t_a, t_b), step.label or f"step {n + 1}")
-            kw = dict(p=P, atol=path.atol, samples=max(2, int(round(path.samples * (b - a) / total))),
-                      t0=t_a, J0=J, gamma0=gamma)
-            if path.rtol is not None:
-                kw["rtol"] = path.rtol
-            try:
-                traj = _run_piece(model, P, path, step, sub, x, y, t_step, kw, engine)
-            except PathError as exc:
-                if step.until and depth < 8:
-                    # the condition may be met before the failure: retry the window in halves
-                    mid = 0.5 * (a + b)
-                    todo[:0] = [(a, mid, pieces_L, depth + 1), (mid, b, pieces_L, depth + 1)]
-                    continue
-                bar.close()
-                got = [exc.partial] if exc.partial is not None else []
-                raise PathError(f"{label}: {exc}",
-                                Trajectory.concatenate(pieces + got, numbers + [n] * len(got))) from exc
-            k = _until_index(traj, step.until) if step.until else None
-            if k is not None:
-                traj, reached = traj.head(k + 1), True
-            pieces.append(traj)
-            numbers.append(n)
-            bar.update(float(traj.t[-1]), label)
-            x, t, J, gamma = traj.x[-1], float(traj.t[-1]), float(traj.J[-1]), float(traj.gamma[-1])
-            if path.block is not None:
-                y = tuple(float(traj.columns[c][-1]) for c in ("u", "udot", "dissipated"))
-            if reached:
-                break
-        if step.until and not reached:
-            notes.append(f"{label}: until {step.until} was not reached within its duration {step.duration!r} s")
+    bar = progress if progress is not None else Progress(sum(s.duration for s in path.steps))
+    run = _Run(path, model, P, engine, x, bar)
+    for n, node in enumerate(path.steps):
+        run.run(node, (n,), (node,))
     bar.close()
-    return PathResult(Trajectory.concatenate(pieces, numbers), notes)
+    return PathResult(run.trajectory(), run.notes)

@@ -17,26 +17,34 @@ longest it may run) and prescribes, per component:
   holding ``p`` frees the volumetric rate along I; ``free`` gives explicit
   directions instead, one 3x3 matrix per held quantity.
 
-Every check here raises :class:`PathSpecError`, naming the step, the key and,
-for a TOML file, the line.
+A :class:`Repeat` runs its steps ``count`` times in turn (a cycle); a repeat
+may hold one more level of repeats.  Its ``until`` ends the whole repetition:
+``steady_cycle`` (no state changed by more than the tolerance from one cycle's
+end to the next) or a quantity reached at a cycle's end.  Steps inside a
+repeat are the same objects in every cycle, so reading, checking and building
+cost what one cycle costs.
+
+Every check here raises :class:`PathSpecError`, naming the step (the repeat and
+its cycle), the key and, for a TOML file, the line.
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..drivers.rates import STRESS_INDEX
 from .expressions import ExpressionError, compile_expression
+from .positions import Positions
 
-__all__ = ["PathSpecError", "Constant", "Ramp", "Table", "Expression", "Hold", "RampTo", "Rate", "Step", "Block",
-           "Path", "L_NAMES", "SPIN_NAMES", "HELD_NAMES"]
+__all__ = ["PathSpecError", "Constant", "Ramp", "Table", "Expression", "Hold", "RampTo", "Rate", "Step", "Repeat",
+           "Block", "Path", "L_NAMES", "SPIN_NAMES", "HELD_NAMES", "MAX_REPEAT_DEPTH"]
 
 L_NAMES = tuple(f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 SPIN_NAMES = ("W12", "W13", "W23")
 HELD_NAMES = tuple(STRESS_INDEX) + ("p",)
 INITIAL_KEYS = frozenset({"state", "J_se", "eps_v", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s"})
+MAX_REPEAT_DEPTH = 2          # a repeat, and one more inside it
 UNTIL_COLUMNS = ("t", "gamma", "J", "T11", "T22", "T33", "T12", "T13", "T23", "p", "J_se", "phi_s", "phi_c",
                  "eps_v", "kappa", "b11", "b22", "b33", "b12", "b13", "b23")
 
@@ -166,12 +174,15 @@ class Step:
     free: dict = field(default_factory=dict)       # held name -> 3x3 direction
     until: dict = field(default_factory=dict)      # column -> value reached, or "steady" -> tolerance [1/s]
     label: str = ""
+    samples: int | None = None                     # output points in this step (None: its share of the path's)
 
     def validate(self, where, block=None):
         """``where(key)`` returns the prefix naming the step (and the key's line in a TOML file)."""
-        if not (isinstance(self.duration, (int, float)) and np.isfinite(self.duration) and self.duration > 0):
+        if isinstance(self.duration, bool) or not (isinstance(self.duration, (int, float))
+                                                   and np.isfinite(self.duration) and self.duration > 0):
             raise PathSpecError(f"{where('duration')}: needs a duration > 0 in s (with `until`, the longest it "
                                 f"may run); got {self.duration!r}")
+        _check_samples(self.samples, where)
         for key in self.L:
             if key not in L_NAMES + SPIN_NAMES + ("J",):
                 raise PathSpecError(f"{where(key)}: unknown key {key!r}")
@@ -247,6 +258,78 @@ class Step:
         return pieces
 
 
+def _check_samples(samples, where):
+    if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 1):
+        raise PathSpecError(f"{where('samples')}: samples must be an integer >= 1; got {samples!r}")
+
+
+@dataclass
+class Repeat:
+    """``steps`` (Step or, one level down, Repeat) run ``count`` times in turn.
+
+    ``until``: ``{"steady_cycle": tol}`` ends the repetition after the first cycle whose end
+    state differs from the previous cycle's end by at most ``tol`` in every state component
+    (``{"steady_cycle": {"phi_s": tol}}``: in the components named); ``{column: value}`` ends it
+    after the first cycle at whose end the column has reached the value.  ``samples``: output
+    points per cycle, spread over its steps by duration (at least one each).
+    """
+
+    count: int
+    steps: list
+    until: dict = field(default_factory=dict)
+    label: str = ""
+    samples: int | None = None
+
+    @property
+    def duration(self):
+        """The longest the repetition may run: ``count`` cycles."""
+        return self.count * self.cycle_duration
+
+    @property
+    def cycle_duration(self):
+        return sum(s.duration for s in self.steps)
+
+    def validate(self, where, block=None, depth=1, inner_where=None):
+        """``where(key)`` names this repeat; ``inner_where(k)`` gives the ``where`` of its k-th step."""
+        if depth > MAX_REPEAT_DEPTH:
+            raise PathSpecError(f"{where(None)}: repeats nest only {MAX_REPEAT_DEPTH - 1} level deep")
+        if isinstance(self.count, bool) or not isinstance(self.count, int) or self.count < 1:
+            raise PathSpecError(f"{where('repeat')}: repeat must be an integer >= 1 (the number of cycles); "
+                                f"got {self.count!r}")
+        if not self.steps:
+            raise PathSpecError(f"{where(None)}: a repeat needs at least one step")
+        _check_samples(self.samples, where)
+        if self.samples is not None and self.samples < len(self.steps):
+            raise PathSpecError(f"{where('samples')}: samples per cycle must be at least the number of steps in "
+                                f"a cycle ({len(self.steps)}); got {self.samples!r}")
+        for key, value in self.until.items():
+            if key == "steady_cycle":
+                tols = value if isinstance(value, dict) else {None: value}
+                for name, tol in tols.items():
+                    if name is not None and name not in UNTIL_STATE_COLUMNS:
+                        raise PathSpecError(f"{where('until')}: until.steady_cycle.{name}: not a state; use one of "
+                                            f"{', '.join(UNTIL_STATE_COLUMNS)}")
+                    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0:
+                        raise PathSpecError(f"{where('until')}: until.steady_cycle is a tolerance > 0 (or a table "
+                                            f"of them by state); got {tol!r}")
+            elif key not in UNTIL_COLUMNS:
+                raise PathSpecError(f"{where('until')}: until.{key}: unknown quantity; use one of "
+                                    f"{', '.join(UNTIL_COLUMNS)} or steady_cycle")
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise PathSpecError(f"{where('until')}: until.{key} must be a finite number; got {value!r}")
+        for k, step in enumerate(self.steps):
+            w = inner_where(k)
+            if isinstance(step, Repeat):
+                step.validate(w, block, depth + 1, lambda j, k=k: inner_where(k, j))
+            elif isinstance(step, Step):
+                step.validate(w, block)
+            else:
+                raise PathSpecError(f"{w(None)}: a repeat holds Step or Repeat objects; got {type(step).__name__}")
+
+
+UNTIL_STATE_COLUMNS = ("J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s")
+
+
 @dataclass
 class Path:
     steps: list
@@ -262,9 +345,11 @@ class Path:
     title: str = ""
     source: str = ""                                  # file name, for messages
     lines: list = field(default_factory=list, repr=False)   # the TOML text, for line numbers in messages
+    positions: Positions | None = field(default=None, repr=False)   # found once from ``lines``
 
     def validate(self, lines=None):
-        lines = lines or self.lines
+        if lines is not None or (self.positions is None and self.lines):
+            self.positions = Positions(lines if lines is not None else self.lines)
         if not self.steps:
             raise PathSpecError(f"{self.source or 'path'}: has no steps")
         for key, value in (("samples", self.samples), ("substeps", self.substeps)):
@@ -272,27 +357,42 @@ class Path:
                 raise PathSpecError(f"{self.source or 'path'}: {key} must be an integer >= "
                                     f"{2 if key == 'samples' else 1}; got {value!r}")
         for n, step in enumerate(self.steps):
-            step.validate(lambda key, n=n, step=step: where(self.source, n, step, lines, key), self.block)
+            w = self.where_of((n,), (step,))
+            if isinstance(step, Repeat):
+                step.validate(w, self.block, 1, lambda *k, n=n, step=step: self.where_of(
+                    (n, *k), _chain(step, k)))
+            elif isinstance(step, Step):
+                step.validate(w, self.block)
+            else:
+                raise PathSpecError(f"{w(None)}: a path holds Step or Repeat objects; got {type(step).__name__}")
         return self
 
+    def where_of(self, index, chain, cycles=()):
+        """``where(key)`` for the step at ``index`` (an index path; ``chain`` its step and the repeats
+        around it, outermost first; ``cycles`` their cycle numbers when running)."""
+        return lambda key: where(self.source, index, chain, self.positions, key, cycles)
 
-def where(source, n, step, lines=None, key=None):
-    """'file:line: step n (label)': the line of ``key`` in the n-th [[step]] of a TOML file, when known."""
-    line = _step_line(lines, n, key) if lines else None
+
+def _chain(repeat, ks):
+    """The repeats and the step along the index path ``ks`` inside ``repeat``, outermost first."""
+    out, node = [repeat], repeat
+    for k in ks:
+        node = node.steps[k]
+        out.append(node)
+    return tuple(out)
+
+
+def where(source, index, chain, positions=None, key=None, cycles=()):
+    """'file:line: step 2 (label) of step 1 (repeat label), cycle 37': the step at ``index`` (an index
+    path of [[step]] tables), with the line of ``key`` in a TOML file when known."""
+    if isinstance(index, int):
+        index, chain = (index,), (chain,)
+    line = positions.step_line(index, key) if positions is not None else None
     head = f"{source}:{line}: " if line else (f"{source}: " if source else "")
-    return f"{head}step {n + 1}" + (f" ({step.label})" if getattr(step, "label", "") else "")
-
-
-def _step_line(lines, n, key=None):
-    """Line number (1-based) of the n-th [[step]] table, or of ``key`` inside it."""
-    starts = [i for i, s in enumerate(lines) if re.match(r"\s*\[\[\s*step\s*\]\]", s)]
-    if n >= len(starts):
-        return None
-    start = starts[n]
-    if key is None:
-        return start + 1
-    end = next((i for i in range(start + 1, len(lines)) if re.match(r"\s*\[", lines[i])), len(lines))
-    for i in range(start + 1, end):
-        if re.match(rf"\s*{re.escape(key)}\s*=", lines[i]):
-            return i + 1
-    return start + 1
+    names = []
+    for depth, (n, node) in enumerate(zip(index, chain)):
+        name = f"step {n + 1}" + (f" ({node.label})" if getattr(node, "label", "") else "")
+        if depth < len(cycles):
+            name += f", cycle {cycles[depth]}"
+        names.append(name)
+    return head + " of ".join(reversed(names))

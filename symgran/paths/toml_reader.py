@@ -6,7 +6,6 @@ match the held quantities, malformed prescriptions.
 """
 from __future__ import annotations
 
-import re
 from pathlib import Path as _FsPath
 
 try:
@@ -14,15 +13,18 @@ try:
 except ModuleNotFoundError:      # Python 3.10
     import tomli as tomllib
 
-from .spec import (HELD_NAMES, INITIAL_KEYS, L_NAMES, SPIN_NAMES, Block, Constant, Expression, Hold, Path,
-                   PathSpecError, Ramp, RampTo, Rate, Step, Table, where)
+from .positions import Positions
+from .spec import (HELD_NAMES, INITIAL_KEYS, L_NAMES, MAX_REPEAT_DEPTH, SPIN_NAMES, Block, Constant, Expression,
+                   Hold, Path, PathSpecError, Ramp, RampTo, Rate, Repeat, Step, Table, where)
 
-__all__ = ["read_path", "parse_path", "section_line"]
+__all__ = ["read_path", "parse_path"]
 
 TOP_KEYS = {"title", "model", "engine", "samples", "substeps", "rtol", "atol", "parameters", "initial", "block",
             "step"}
 BLOCK_KEYS = {"H", "rho_b", "udot0", "u0"}
-STEP_KEYS = {"label", "duration", "free", "until"} | set(L_NAMES) | set(SPIN_NAMES) | {"J"} | set(HELD_NAMES)
+STEP_KEYS = ({"label", "duration", "free", "until", "samples"} | set(L_NAMES) | set(SPIN_NAMES) | {"J"}
+             | set(HELD_NAMES))
+REPEAT_KEYS = {"label", "repeat", "step", "until", "samples"}
 
 
 def read_path(filename) -> Path:
@@ -34,26 +36,8 @@ def read_path(filename) -> Path:
     return parse_path(text, str(filename))
 
 
-def section_line(lines, section, key=None):
-    """1-based line of ``key`` in [section] (None: top level), or of the section header."""
-    start, end = 0, len(lines)
-    if section is not None:
-        hits = [i for i, s in enumerate(lines) if re.match(rf"\s*\[\s*{re.escape(section)}\s*\]", s)]
-        if not hits:
-            return None
-        start = hits[0]
-        if key is None:
-            return start + 1
-        start += 1
-    end = next((i for i in range(start, len(lines)) if re.match(r"\s*\[", lines[i])), len(lines))
-    for i in range(start, end):
-        if re.match(rf"\s*{re.escape(key)}\s*=", lines[i]):
-            return i + 1
-    return None
-
-
-def _at(source, lines, section, key):
-    line = section_line(lines, section, key)
+def _at(source, positions, section, key):
+    line = positions.section_line(section, key)
     return f"{source}:{line}" if line else source
 
 
@@ -100,39 +84,41 @@ def _held(value, what):
                         f"got {value!r}")
 
 
-def parse_path(text: str, source: str = "<path>") -> Path:
-    lines = text.splitlines()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise PathSpecError(f"{source}: not valid TOML: {exc}") from exc
-    for key in data:
-        if key not in TOP_KEYS:
-            raise PathSpecError(f"{_at(source, lines, None, key)}: unknown key {key!r}; known: "
-                                f"{', '.join(sorted(TOP_KEYS))}")
-    for section, known in (("initial", INITIAL_KEYS), ("block", BLOCK_KEYS)):
-        table = data.get(section, {})
-        if not isinstance(table, dict):
-            raise PathSpecError(f"{_at(source, lines, None, section)}: [{section}] must be a table")
-        for key in table:
-            if key not in known:
-                raise PathSpecError(f"{_at(source, lines, section, key)}: unknown key {section}.{key}; known: "
-                                    f"{', '.join(sorted(known))}")
-    raw_steps = data.get("step", [])
-    if not isinstance(raw_steps, list) or not raw_steps:
-        raise PathSpecError(f"{source}: a path needs at least one [[step]]")
+def _steps(raw_steps, source, positions, index, chain):
+    """The [[step]] tables at ``index`` (an index path; ``chain`` the repeats around them): Step, or
+    Repeat for a table with ``repeat = count`` and its own [[...step]] tables."""
     steps = []
     for n, raw in enumerate(raw_steps):
+        if not isinstance(raw, dict):
+            raise PathSpecError(f"{source}: [[step]] entries must be tables; got {raw!r}")
         label = str(raw.get("label", ""))
-        stub = Step(duration=1.0, label=label)
+        is_repeat = "repeat" in raw or "step" in raw
+        stub = Repeat(count=1, steps=[], label=label) if is_repeat else Step(duration=1.0, label=label)
 
         def at(key, n=n, stub=stub):
-            return where(source, n, stub, lines, key)
+            return where(source, index + (n,), chain + (stub,), positions, key)
 
+        if is_repeat:
+            if len(index) + 1 > MAX_REPEAT_DEPTH:
+                raise PathSpecError(f"{at(None)}: repeats nest only {MAX_REPEAT_DEPTH - 1} level deep")
+            for key in raw:
+                if key not in REPEAT_KEYS:
+                    raise PathSpecError(f"{at(key)}: unknown key {key!r}; a repeat takes repeat (the number of "
+                                        "cycles), label, until, samples and its [[step]] tables")
+            if "repeat" not in raw or not isinstance(raw.get("step"), list) or not raw["step"]:
+                raise PathSpecError(f"{at(None)}: a repeat needs repeat = <number of cycles> and at least one "
+                                    "step of its own ([[step.step]] in TOML)")
+            until = raw.get("until", {})
+            if not isinstance(until, dict):
+                raise PathSpecError(f"{at('until')}: until = {{steady_cycle = tolerance}} or {{quantity = value}}")
+            body = _steps(raw["step"], source, positions, index + (n,), chain + (stub,))
+            steps.append(Repeat(count=raw["repeat"], steps=body, until=dict(until), label=label,
+                                samples=raw.get("samples")))
+            continue
         for key in raw:
             if key not in STEP_KEYS:
                 raise PathSpecError(f"{at(key)}: unknown key {key!r}; a step takes duration, until, label, free, "
-                                    "L11..L33, W12/W13/W23, J, T11..T23 and p")
+                                    "samples, L11..L33, W12/W13/W23, J, T11..T23 and p")
         if "duration" not in raw:
             raise PathSpecError(f"{at(None)}: needs a duration in s (with `until`, the longest it may run)")
         L, held = {}, {}
@@ -153,17 +139,43 @@ def parse_path(text: str, source: str = "<path>") -> Path:
             raise PathSpecError(f"{at('until')}: until = {{quantity = value}} or {{steady = tolerance}}")
         steps.append(Step(duration=raw["duration"] if not isinstance(raw["duration"], bool) else None, L=L,
                           held=held, free={k: [[float(v) for v in r] for r in M] for k, M in free.items()},
-                          until=dict(until), label=label))
+                          until=dict(until), label=label, samples=raw.get("samples")))
+    return steps
+
+
+def parse_path(text: str, source: str = "<path>") -> Path:
+    lines = text.splitlines()
+    positions = Positions(lines)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PathSpecError(f"{source}: not valid TOML: {exc}") from exc
+    for key in data:
+        if key not in TOP_KEYS:
+            raise PathSpecError(f"{_at(source, positions, None, key)}: unknown key {key!r}; known: "
+                                f"{', '.join(sorted(TOP_KEYS))}")
+    for section, known in (("initial", INITIAL_KEYS), ("block", BLOCK_KEYS)):
+        table = data.get(section, {})
+        if not isinstance(table, dict):
+            raise PathSpecError(f"{_at(source, positions, None, section)}: [{section}] must be a table")
+        for key in table:
+            if key not in known:
+                raise PathSpecError(f"{_at(source, positions, section, key)}: unknown key {section}.{key}; known: "
+                                    f"{', '.join(sorted(known))}")
+    raw_steps = data.get("step", [])
+    if not isinstance(raw_steps, list) or not raw_steps:
+        raise PathSpecError(f"{source}: a path needs at least one [[step]]")
+    steps = _steps(raw_steps, source, positions, (), ())
     block = None
     if "block" in data:
         b = data["block"]
         for key in ("H", "rho_b"):
             if key not in b:
-                raise PathSpecError(f"{_at(source, lines, 'block', None)}: [block] needs {key}")
-        block = Block(**{k: _number(v, f"{_at(source, lines, 'block', k)}: block.{k}") for k, v in b.items()})
+                raise PathSpecError(f"{_at(source, positions, 'block', None)}: [block] needs {key}")
+        block = Block(**{k: _number(v, f"{_at(source, positions, 'block', k)}: block.{k}") for k, v in b.items()})
     path = Path(steps=steps, model=str(data.get("model", "granular")), parameters=dict(data.get("parameters", {})),
                 initial=dict(data.get("initial", {"state": "table5"})), block=block,
                 samples=data.get("samples", 4000), rtol=data.get("rtol"), atol=data.get("atol", 1e-12),
                 substeps=data.get("substeps", 10), engine=data.get("engine"),
-                title=str(data.get("title", "")), source=source, lines=lines)
+                title=str(data.get("title", "")), source=source, lines=lines, positions=positions)
     return path.validate()

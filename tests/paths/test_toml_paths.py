@@ -73,7 +73,7 @@ def test_fig6_in_toml_agrees_with_the_python_example(model, runs):
     tr = runs["fig6_block"].trajectory
     ref = fig6(model, samples=4000)["block"]
     assert tr.columns["u"][-1] == pytest.approx(ref.columns["u"][-1], rel=1e-6)
-    assert list(tr.extra_columns) == ["u", "udot", "dissipated"]
+    assert list(tr.extra_columns) == ["u", "udot", "dissipated", "step", "cycle"]
 
 
 def test_a_python_path_is_the_same_as_its_toml(model):
@@ -96,12 +96,12 @@ def test_a_table_with_a_jump_restarts_at_its_breakpoints(model):
 state = "table5"
 [[step]]
 duration = 2.0
-samples = 100
+sample = 100
 L12 = {table = [[0, 0.758618], [1, 0.758618], [1, 0.0], [2, 0.0]]}
 """
-    with pytest.raises(PathSpecError, match="unknown key 'samples'"):
+    with pytest.raises(PathSpecError, match="unknown key 'sample'"):
         parse_path(text)
-    tr = run_path(parse_path(text.replace("samples = 100\n", "")), model=model).trajectory
+    tr = run_path(parse_path(text.replace("sample = 100\n", "")), model=model).trajectory
     assert np.any(tr.t == 1.0)
     L12 = tr.columns["L12"]
     assert np.all(L12[tr.t < 1.0] == 0.758618) and np.all(L12[tr.t > 1.0] == 0.0)
