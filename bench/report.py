@@ -50,6 +50,15 @@ def targets(results) -> list[tuple[str, str, bool | None]]:
                 if r.get(k) is not None), default=None)
     out.append(("implicit step with tangent ≤ 3 µs per point at N = 10⁵", f"{_f(step)} µs",
                 None if step is None else step <= 3.0))
+    long = results.get("long_paths", [])
+    proc = next((r for r in long if "process" in r["what"] and r["steps"] == 2000), None)
+    out.append(("1 000 shear-reversal cycles (2 000 steps) as a process ≤ 1.5 s",
+                f"{_f(None if proc is None else proc['seconds'])} s", None if proc is None else proc["seconds"] <= 1.5))
+    per = [r["ms_per_step"] for r in long if "ms_per_step" in r]
+    spread = None if len(per) < 3 else max(per) / min(per) - 1
+    out.append(("cost per step for 100, 1 000, 10 000 steps constant within 20 %",
+                "–" if spread is None else f"{', '.join(_f(v) for v in per)} ms (spread {100 * spread:.0f} %)",
+                None if spread is None else spread <= 0.2))
     return out
 
 
@@ -77,6 +86,11 @@ def render(results) -> str:
         parts += ["", "**End to end** [s]", "", _table(
             ["", "plots", "processes", "seconds"],
             [(r["figure"], "yes" if r["plots"] else "no", r.get("jobs", ""), _f(r["seconds"])) for r in e2e])]
+    long = results.get("long_paths", [])
+    if long:
+        parts += ["", "**Long cyclic paths** (shear reversals of 0.05 s, one `[[step]]` with `repeat`)", "",
+                  _table(["", "seconds", "ms per step"],
+                         [(r["what"], _f(r["seconds"]), _f(r.get("ms_per_step"))) for r in long])]
     for r in results.get("fresh_install", []):
         parts += ["", f"**After a fresh install** ({_f(r['install_seconds'])} s to install): {r['figure']}: first run "
                       f"{_f(r['first_run_seconds'])} s, warm {_f(r['warm_seconds'])} s; compiled at first run: "

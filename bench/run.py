@@ -245,6 +245,43 @@ def fresh_install(repeat, process_figure="all"):
             "compiled_at_first_run": compiled}
 
 
+# -- 4c: long cyclic paths ----------------------------------------------------------------------------
+
+def _reversal_cycles_toml(cycles, step=0.05):
+    return (f'title = "shear reversals"\nsamples = {2 * cycles}\n\n[initial]\nstate = "table5_mirrored"\n\n'
+            f'[[step]]\nrepeat = {cycles}\n  [[step.step]]\n  duration = {step}\n  L12 = 0.758618\n'
+            f'  [[step.step]]\n  duration = {step}\n  L12 = -0.758618\n')
+
+
+def long_paths(repeat, process_cycles, step_counts):
+    """Shear reversals of 0.05 s as one [[step]] with repeat: ``symgran run`` of ``process_cycles`` cycles
+    as a whole process, and the in-process cost per step for each of ``step_counts``."""
+    from symgran.paths import parse_path, run_path
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        toml = Path(tmp) / "cycles.toml"
+        toml.write_text(_reversal_cycles_toml(process_cycles))
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        cmd = [sys.executable, "-m", "symgran", "run", str(toml), "--out", tmp, "--no-plots"]
+
+        def process():
+            subprocess.run(cmd, check=True, capture_output=True, env=env)
+        warm_up(process)
+        rows.append({"what": f"symgran run, {process_cycles} cycles ({2 * process_cycles} steps), process",
+                     "steps": 2 * process_cycles, "seconds": median_time(process, repeat)})
+        model = Model("granular")
+        for n in step_counts:
+            path_text = _reversal_cycles_toml(n // 2)
+
+            def run(path_text=path_text):
+                run_path(parse_path(path_text), model=model)
+            warm_up(run)
+            t = median_time(run, repeat)
+            rows.append({"what": f"run_path, {n} steps, in-process", "steps": n, "seconds": t,
+                         "ms_per_step": t / n * 1e3})
+    return rows
+
+
 # -- 5, 6: the hand-written implementation at equal accuracy --------------------------------------
 
 def _columns_symgran(traj):
@@ -367,8 +404,8 @@ def _fmt(v, spec=".3g"):
 
 
 def print_table(results):
-    results = {"evaluations": [], "implicit_step": [], "end_to_end": [], "fresh_install": [], "comparison": [],
-               **results}
+    results = {"evaluations": [], "implicit_step": [], "end_to_end": [], "fresh_install": [], "long_paths": [],
+               "comparison": [], **results}
     print(f"machine: {results['machine']}")
     print("\n1. one material point, per evaluation [us]")
     print(f"{'':10s} {'numpy':>10s} {'casadi SX':>10s} {'CasADi C':>10s} {'gen. C':>10s}")
@@ -402,6 +439,11 @@ def print_table(results):
         print(f"\n4b. after a fresh install ({_fmt(r['install_seconds'])} s to install): {r['figure']} first run "
               f"{_fmt(r['first_run_seconds'])} s, warm {_fmt(r['warm_seconds'])} s, first/warm "
               f"{_fmt(r['first_over_warm'])}; compiled at first run: {', '.join(r['compiled_at_first_run']) or 'nothing'}")
+    if results.get("long_paths"):
+        print("\n4c. long cyclic paths (shear reversals of 0.05 s, one [[step]] with repeat)")
+        for r in results["long_paths"]:
+            per = f"  {_fmt(r['ms_per_step'])} ms per step" if "ms_per_step" in r else ""
+            print(f"{r['what']:55s} {_fmt(r['seconds']):>8s} s{per}")
     print(f"\n5-6. hand-written (3x3 numpy, Radau, FD Jacobian) at equal accuracy ({ACCURACY:g} in p, T12, phi_s)")
     print("   (symgran s: CVODES/IDAS on the compiled C, as by default; SX s: the same on the SX graph)")
     print(f"{'':9s} {'symgran s':>10s} {'SX s':>7s} {'error':>9s} {'rtol':>7s} "
@@ -459,7 +501,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes, one repetition (asserts nothing)")
     ap.add_argument("--out", default=str(HERE / "results.json"))
-    ap.add_argument("--only", help="comma-separated sections: evaluations, implicit_step, end_to_end, fresh_install, comparison")
+    ap.add_argument("--only", help="comma-separated sections: evaluations, implicit_step, end_to_end, fresh_install, long_paths, "
+                         "comparison")
     ap.add_argument("--figures", help="comma-separated paper figures for the comparison (default: all)")
     ap.add_argument("--markdown", action="store_true",
                     help="only render the results file (--out) into the Latest results of --doc, and print it")
@@ -474,10 +517,12 @@ def main(argv=None):
     if args.quick:
         sizes, step_sizes, repeat, figures, hw_rtols = [100], [20], 1, ["fig3"], [1e-6]
         e2e_figures, process_figure = ["fig2", "fig3"], "fig2"
+        long_sizes = (20, [10, 100])
     else:
         sizes, step_sizes, repeat = [10 ** 3, 10 ** 4, 10 ** 5, 10 ** 6], [10 ** 3, 10 ** 4, 10 ** 5], 3
         figures, hw_rtols = ["fig1", "fig3", "fig4", "fig5", "fig6"], [1e-6, 1e-7, 1e-8, 1e-9]
         e2e_figures, process_figure = ["fig1", "fig2", "fig3", "fig4", "fig5", "fig6"], "all"
+        long_sizes = (1000, [100, 1000, 10000])
     if args.figures:
         figures = args.figures.split(",")
     results = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -487,6 +532,7 @@ def main(argv=None):
                 ("implicit_step", lambda: implicit_step_costs(model, step_sizes, repeat)),
                 ("end_to_end", lambda: end_to_end(repeat, e2e_figures, process_figure)),
                 ("fresh_install", lambda: [fresh_install(max(repeat, 5), process_figure)]),
+                ("long_paths", lambda: long_paths(repeat, *long_sizes)),
                 ("comparison", lambda: comparison(model, figures, repeat, hw_rtols))]
     only = set(args.only.split(",")) if args.only else None
     if only and Path(args.out).exists():          # a partial run updates the sections it ran
