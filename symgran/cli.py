@@ -41,10 +41,33 @@ def _generate(args) -> int:
         return 2
 
 
+def _output_folder(command, out) -> Path | None:
+    """``--out``, created now, before any work: None (said on stderr) when it cannot hold the results."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        print(f"symgran {command}: error: --out {out}: is a file, not a folder", file=sys.stderr)
+        return None
+    except OSError as exc:
+        print(f"symgran {command}: error: --out {out}: cannot create the folder: {exc.strerror}", file=sys.stderr)
+        return None
+    if not os.access(out, os.W_OK | os.X_OK):
+        print(f"symgran {command}: error: --out {out}: the folder is not writable", file=sys.stderr)
+        return None
+    return out
+
+
 def _calibrate(args) -> int:
     from .calibrate import calibrate
     from .runtime import Model
-    result = calibrate(Model(args.model))
+    from .runtime.validate import InvalidInputError
+    try:
+        model = Model(args.model)
+    except InvalidInputError as exc:
+        print(f"symgran calibrate: error: --model {args.model}: {exc}", file=sys.stderr)
+        return 2
+    result = calibrate(model)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -61,6 +84,9 @@ def _calibrate(args) -> int:
 def _verify(args) -> int:
     from .symbolic.loader import DerivationError
     from .verify import FAIL, NOT_PROVED, format_report, verify
+    if args.samples < 1:
+        print(f"symgran verify: error: --samples {args.samples}: must be an integer >= 1", file=sys.stderr)
+        return 2
     try:
         results = verify(args.model, args.derivations, args.generated, samples=args.samples)
     except DerivationError as exc:
@@ -85,6 +111,8 @@ def _paper(args) -> int:
         return 2
     figs = list(FIGURES) if args.figure == "all" else [args.figure]
     plots = not args.no_plots
+    if _output_folder("paper", args.out) is None:
+        return 2
     try:
         model = Model(args.model)           # one for all figures, loaded before the workers fork
     except ValueError as exc:
@@ -116,17 +144,26 @@ def _paper_figure(fig, out, model, plots) -> dict:
     try:
         _, written = run_figure(fig, out, plots=plots, model=model)
     except PathError as exc:
-        return {"code": 1, "out": [], "err": _failure_lines("paper", fig, exc, Path(out) / f"{fig}.csv")}
+        return {"code": 1, "out": [], "err": _failure_lines("paper", fig, exc, Path(out) / f"{fig}.partial.csv")}
+    _forget_partial(Path(out) / f"{fig}.partial.csv")
     return {"code": 0, "out": [f"wrote {path}" for path in written], "err": []}
 
 
+def _forget_partial(partial: Path):
+    """A complete run replaces the history a failed one left: no stale NAME.partial.csv beside NAME.csv."""
+    if partial.exists():
+        partial.unlink()
+
+
 def _failure_lines(command, what, exc, csv_path) -> list[str]:
-    """A failed run: say when and in which state, write the history computed so far."""
+    """A failed run: say when and in which state, write the history computed so far to
+    ``NAME.partial.csv`` (an earlier complete NAME.csv stays as it was)."""
     lines = [f"symgran {command}: {what} failed: {exc}"]
     if exc.partial is not None:
         csv_path.parent.mkdir(parents=True, exist_ok=True)
         exc.partial.write_csv(csv_path)
-        lines.append(f"wrote the history computed so far to {csv_path}")
+        lines.append(f"wrote the history computed so far ({len(exc.partial.t)} rows, to t = "
+                     f"{float(exc.partial.t[-1])!r} s) to {csv_path}")
     return lines
 
 
@@ -141,19 +178,25 @@ def _run(args) -> int:
     from pathlib import Path as FsPath
     from .drivers import PathError
     from .paths import PathSpecError, read_path, run_path
-    out = FsPath(args.out)
     stem = FsPath(args.path).stem
     try:
         path = read_path(args.path)
+    except PathSpecError as exc:
+        print(f"symgran run: error: {exc}", file=sys.stderr)
+        return 2
+    out = _output_folder("run", args.out)
+    if out is None:
+        return 2
+    try:
         result = run_path(path, engine=args.engine)
     except PathSpecError as exc:
         print(f"symgran run: error: {exc}", file=sys.stderr)
         return 2
     except PathError as exc:
-        return _report_failure("run", args.path, exc, out / f"{stem}.csv")
-    out.mkdir(parents=True, exist_ok=True)
+        return _report_failure("run", args.path, exc, out / f"{stem}.partial.csv")
     traj = result.trajectory
     traj.write_csv(out / f"{stem}.csv")
+    _forget_partial(out / f"{stem}.partial.csv")
     print(f"wrote {out / (stem + '.csv')}")
     if not args.no_plots:
         from .paths.plot import plot_trajectory
@@ -230,4 +273,11 @@ def main(argv=None) -> int:
     k.add_argument("--clear", action="store_true", help="remove every cached library (rebuilt on demand)")
     k.set_defaults(func=_cache)
     args = parser.parse_args(argv)
-    return args.func(args)
+    try:
+        code = args.func(args)
+        sys.stdout.flush()              # here, so that a closed pipe is met inside the try
+        return code
+    except BrokenPipeError:          # `symgran calibrate | head`: the reader left; say nothing more
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0

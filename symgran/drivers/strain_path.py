@@ -115,8 +115,14 @@ class Trajectory:
         """The normative columns (then any extra ones), each value as repr(float): shortest exact round trip.
 
         The values are formatted by the compiled formatter (``runtime.fast_csv``, the same bytes
-        as repr, about ten times faster, on every core), or in Python without a C compiler.
+        as repr, about ten times faster, on every core), or in Python without a C compiler.  With
+        ``mode="w"`` the file appears whole or not at all (``runtime.atomic``); ``mode="a"`` appends.
         """
+        if mode == "w":
+            from ..runtime.atomic import atomic_path
+            with atomic_path(path) as tmp:
+                self.write_csv(tmp, curve, curve_name, "a", header)
+            return
         from ..runtime.fast_csv import csv_rows
         names = list(CSV_COLUMNS) + list(self.extra_columns)
         cols = ([curve_name] if curve is not None else []) + names
@@ -125,7 +131,7 @@ class Trajectory:
         blocks = csv_rows(table, prefix, threads=os.cpu_count() or 1)
         if blocks is None:
             blocks = ["".join(prefix + ",".join(map(repr, row)) + "\r\n" for row in table.tolist()).encode()]
-        with open(path, mode + "b") as fh:
+        with open(path, "ab") as fh:
             if header:
                 fh.write((",".join(_csv_field(c) for c in cols) + "\r\n").encode())
             for block in blocks:

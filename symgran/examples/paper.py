@@ -19,6 +19,7 @@ from ..calibrate import TABLE5, simple_shear_L, table5_state
 from ..drivers import StrainStep, constant, ramp, run_strain_path
 from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
+from ..runtime.atomic import atomic_path
 from ..runtime.model import Model
 
 __all__ = ["GAMMA_DOT0", "fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "FIGURES", "FIGURE_SECONDS", "load_shared",
@@ -95,8 +96,10 @@ def fig6(model: Model, duration=1.0, rho_b_over_G_s=0.8e-4, H=0.05, kappa_c=0.00
 
 
 def _write_trajectories(path, curves, curve_name):
-    for k, (name, traj) in enumerate(curves.items()):
-        traj.write_csv(path, curve=name, curve_name=curve_name, mode="w" if k == 0 else "a", header=k == 0)
+    """Every curve into one CSV, which appears whole or not at all."""
+    with atomic_path(path) as tmp:
+        for k, (name, traj) in enumerate(curves.items()):
+            traj.write_csv(tmp, curve=name, curve_name=curve_name, mode="a", header=k == 0)
 
 
 def _plot(fig, curves, png, G_s):
@@ -142,7 +145,8 @@ def _plot(fig, curves, png, G_s):
             ax.legend()
     f.suptitle(fig)
     f.tight_layout()
-    f.savefig(png, dpi=110)
+    with atomic_path(png) as tmp:
+        f.savefig(tmp, dpi=110, format="png")
     plt.close(f)
 
 
@@ -175,7 +179,7 @@ def run_figure(fig, out_dir, model_name="granular", plots=True, model: Model | N
     csv_path = out_dir / f"{fig}.csv"
     curves = fn(model)                      # a PathError carries the partial history to the caller
     if fig == "fig2":
-        with open(csv_path, "w", newline="") as fh:
+        with atomic_path(csv_path) as tmp, open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["b_c", "I", "phi_c"])
             for b, (I, phic) in curves.items():

@@ -26,5 +26,7 @@ def plot_trajectory(traj, png, title=""):
         a.legend(fontsize=8)
     f.suptitle(title)
     f.tight_layout()
-    f.savefig(png, dpi=110)
+    from ..runtime.atomic import atomic_path
+    with atomic_path(png) as tmp:
+        f.savefig(tmp, dpi=110, format="png")
     plt.close(f)

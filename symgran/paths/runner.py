@@ -31,13 +31,13 @@ from ..drivers.strain_path import StrainSegments, partial_trajectory
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .progress import Progress
-from .spec import INITIAL_KEYS, L_NAMES, Expression, Path, PathSpecError, Repeat, Table
+from .spec import ENGINE_NAMES, INITIAL_KEYS, L_NAMES, Expression, Path, PathSpecError, Repeat, Table
 
 __all__ = ["ENGINES", "DEFAULT_ENGINE", "PathResult", "run_path", "initial_state"]
 
 #: casadi: CVODES (strain-rate steps) and the IDAS DAE (held quantities), adaptive, compiled graphs.
 #: implicit: fixed substeps of the material-point update (first order; the update an FE code embeds).
-ENGINES = ("casadi", "implicit")
+ENGINES = ENGINE_NAMES
 DEFAULT_ENGINE = "casadi"
 
 
@@ -84,8 +84,7 @@ def initial_state(model: Model, P, initial: dict, source=""):
 
 def _parameters(model, path):
     for key, value in path.parameters.items():
-        line = path.positions.section_line("parameters", key) if path.positions is not None else None
-        at = f"{path.source}:{line}" if line else (path.source or "path")
+        at = path.at("parameters", key)
         try:
             model.parameters({key: value})
         except (InvalidInputError, TypeError, ValueError) as exc:
@@ -389,7 +388,11 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
     if engine not in ENGINES:
         raise PathSpecError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
     path.validate()
-    model = model or Model(path.model)
+    if model is None:
+        try:
+            model = Model(path.model)
+        except InvalidInputError as exc:
+            raise PathSpecError(f"{path.at(None, 'model')}: model {path.model!r}: {exc}") from exc
     P = _parameters(model, path)
     x = initial_state(model, P, path.initial, path.source)
     bar = progress if progress is not None else Progress(sum(s.duration for s in path.steps))

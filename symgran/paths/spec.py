@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..drivers.rates import STRESS_INDEX
+from ..drivers.rates import STRESS_INDEX, FreeDirections
 from .expressions import ExpressionError, compile_expression
 from .positions import Positions
 
@@ -45,6 +45,7 @@ SPIN_NAMES = ("W12", "W13", "W23")
 HELD_NAMES = tuple(STRESS_INDEX) + ("p",)
 INITIAL_KEYS = frozenset({"state", "J_se", "eps_v", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s"})
 MAX_REPEAT_DEPTH = 2          # a repeat, and one more inside it
+MAX_SAMPLES = 10_000_000      # output points of a path: about 3 GB of rows; more is surely a typo
 UNTIL_COLUMNS = ("t", "gamma", "J", "T11", "T22", "T33", "T12", "T13", "T23", "p", "J_se", "phi_s", "phi_c",
                  "eps_v", "kappa", "b11", "b22", "b33", "b12", "b13", "b23")
 
@@ -53,11 +54,26 @@ class PathSpecError(ValueError):
     """A load path that cannot run as written; the message names the key (and the line of a TOML file)."""
 
 
+def is_number(value) -> bool:
+    """A real number as TOML or Python gives it: int or float, never a bool or a string."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def finite_number(value, what) -> float:
+    if not is_number(value) or not np.isfinite(value):
+        raise PathSpecError(f"{what} must be a finite number; got {value!r}")
+    return float(value)
+
+
 # -- prescriptions of a velocity-gradient component (or J) over one step ------------------------
 
 @dataclass(frozen=True)
 class Constant:
     value: float
+
+    def __post_init__(self):
+        if not is_number(self.value) or not np.isfinite(self.value):
+            raise PathSpecError(f"must be a finite number; got {self.value!r}")
 
     def expr(self, t, t_start, duration):
         return self.value
@@ -70,6 +86,10 @@ class Constant:
 class Ramp:
     start: float
     end: float
+
+    def __post_init__(self):
+        for name in ("start", "end"):
+            finite_number(getattr(self, name), f"ramp {name}")
 
     def expr(self, t, t_start, duration):
         return self.start + (self.end - self.start) * (t - t_start) / duration
@@ -198,6 +218,8 @@ class Step:
             missing = [h for h in self.held if h not in self.free]
             raise PathSpecError(f"{where('free')}: free directions are given for {', '.join(self.free)} but not "
                                 f"for {', '.join(missing)}: give one per held quantity, or none")
+        if self.held:
+            self._check_free(where)
         freed = self.freed_components()
         for key in self.L:
             if key in L_NAMES and key in freed:
@@ -229,8 +251,26 @@ class Step:
             elif key not in UNTIL_COLUMNS:
                 raise PathSpecError(f"{where('until')}: until.{key}: unknown quantity; use one of "
                                     f"{', '.join(UNTIL_COLUMNS)} or steady")
-            elif not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise PathSpecError(f"{where('until')}: until.{key} must be a number; got {value!r}")
+            elif not is_number(value) or not np.isfinite(value):
+                raise PathSpecError(f"{where('until')}: until.{key} must be a finite number; got {value!r}")
+
+    def _check_free(self, where):
+        """Directions: numbers, one nonzero 3x3 matrix per held quantity, independent of each other."""
+        names = tuple(self.held)
+        directions = None
+        if self.free:
+            directions = []
+            for h in names:
+                M = self.free[h]
+                if not all(is_number(v) and np.isfinite(v) for row in M for v in row):
+                    raise PathSpecError(f"{where('free')}: free.{h} must hold finite numbers; got {M!r}")
+                if not np.any(np.asarray(M, dtype=float)):
+                    raise PathSpecError(f"{where('free')}: free.{h} is zero; a free direction must move L")
+                directions.append(np.asarray(M, dtype=float).reshape(9))
+        try:
+            FreeDirections.for_held(names, tuple(STRESS_INDEX), directions)
+        except ValueError as exc:
+            raise PathSpecError(f"{where('free' if self.free else names[0])}: {exc}") from exc
 
     def freed_components(self):
         """L component -> the held quantity that frees it (default directions only)."""
@@ -327,6 +367,7 @@ class Repeat:
                 raise PathSpecError(f"{w(None)}: a repeat holds Step or Repeat objects; got {type(step).__name__}")
 
 
+ENGINE_NAMES = ("casadi", "implicit")
 UNTIL_STATE_COLUMNS = ("J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s")
 
 
@@ -347,15 +388,44 @@ class Path:
     lines: list = field(default_factory=list, repr=False)   # the TOML text, for line numbers in messages
     positions: Positions | None = field(default=None, repr=False)   # found once from ``lines``
 
+    def at(self, section, key):
+        """'file:line' of ``key`` in [section] (None: the top level) of a TOML file, or the file."""
+        line = self.positions.section_line(section, key) if self.positions is not None else None
+        return f"{self.source}:{line}" if line else (self.source or "path")
+
     def validate(self, lines=None):
         if lines is not None or (self.positions is None and self.lines):
             self.positions = Positions(lines if lines is not None else self.lines)
         if not self.steps:
             raise PathSpecError(f"{self.source or 'path'}: has no steps")
-        for key, value in (("samples", self.samples), ("substeps", self.substeps)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < (2 if key == "samples" else 1):
-                raise PathSpecError(f"{self.source or 'path'}: {key} must be an integer >= "
-                                    f"{2 if key == 'samples' else 1}; got {value!r}")
+        for key, value, lo, hi in (("samples", self.samples, 2, MAX_SAMPLES), ("substeps", self.substeps, 1, 10 ** 6)):
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise PathSpecError(f"{self.at(None, key)}: {key} must be an integer >= {lo} and <= {hi}; "
+                                    f"got {value!r}")
+        for key in ("model", "title"):
+            if not isinstance(getattr(self, key), str):
+                raise PathSpecError(f"{self.at(None, key)}: {key} must be a string; got {getattr(self, key)!r}")
+        if self.engine is not None and self.engine not in ENGINE_NAMES:
+            raise PathSpecError(f"{self.at(None, 'engine')}: engine {self.engine!r} is not one of "
+                                f"{', '.join(ENGINE_NAMES)}")
+        if self.rtol is not None and not (is_number(self.rtol) and 0 < self.rtol < 1):
+            raise PathSpecError(f"{self.at(None, 'rtol')}: rtol must be a number in (0, 1); got {self.rtol!r}")
+        if not (is_number(self.atol) and np.isfinite(self.atol) and self.atol > 0):
+            raise PathSpecError(f"{self.at(None, 'atol')}: atol must be > 0 and finite; got {self.atol!r}")
+        for name, table in (("parameters", self.parameters), ("initial", self.initial)):
+            if not isinstance(table, dict):
+                raise PathSpecError(f"{self.at(None, name)}: [{name}] must be a table; got {table!r}")
+            for key, value in table.items():
+                if name == "initial" and key == "state":
+                    continue
+                if not is_number(value):
+                    raise PathSpecError(f"{self.at(name, key)}: {name}.{key} must be a number; got {value!r}")
+        if self.block is not None:
+            for key in ("H", "rho_b", "udot0", "u0"):
+                value = getattr(self.block, key)
+                finite_number(value, f"{self.at('block', key)}: block.{key}")
+                if key in ("H", "rho_b") and not value > 0:
+                    raise PathSpecError(f"{self.at('block', key)}: block.{key} must be > 0; got {value!r}")
         for n, step in enumerate(self.steps):
             w = self.where_of((n,), (step,))
             if isinstance(step, Repeat):

@@ -6,6 +6,7 @@ match the held quantities, malformed prescriptions.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path as _FsPath
 
 try:
@@ -30,9 +31,11 @@ REPEAT_KEYS = {"label", "repeat", "step", "until", "samples"}
 def read_path(filename) -> Path:
     filename = _FsPath(filename)
     try:
-        text = filename.read_text()
+        text = filename.read_text(encoding="utf-8")
     except OSError as exc:
         raise PathSpecError(f"{filename}: cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise PathSpecError(f"{filename}: not UTF-8 text (byte {exc.start}); a path is a TOML file") from exc
     return parse_path(text, str(filename))
 
 
@@ -44,12 +47,14 @@ def _at(source, positions, section, key):
 def _number(value, what):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise PathSpecError(f"{what} must be a number; got {value!r}")
+    if not math.isfinite(value):
+        raise PathSpecError(f"{what} must be a finite number; got {value!r}")
     return float(value)
 
 
 def _prescription(value, what):
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return Constant(float(value))
+        return Constant(_number(value, what))
     if isinstance(value, dict) and len(value) == 1:
         (kind, arg), = value.items()
         if kind == "ramp":
@@ -138,7 +143,8 @@ def _steps(raw_steps, source, positions, index, chain):
         if not isinstance(until, dict):
             raise PathSpecError(f"{at('until')}: until = {{quantity = value}} or {{steady = tolerance}}")
         steps.append(Step(duration=raw["duration"] if not isinstance(raw["duration"], bool) else None, L=L,
-                          held=held, free={k: [[float(v) for v in r] for r in M] for k, M in free.items()},
+                          held=held, free={k: [[_number(v, f"{at('free')}: free.{k}") for v in r] for r in M]
+                                           for k, M in free.items()},
                           until=dict(until), label=label, samples=raw.get("samples")))
     return steps
 
@@ -173,9 +179,9 @@ def parse_path(text: str, source: str = "<path>") -> Path:
             if key not in b:
                 raise PathSpecError(f"{_at(source, positions, 'block', None)}: [block] needs {key}")
         block = Block(**{k: _number(v, f"{_at(source, positions, 'block', k)}: block.{k}") for k, v in b.items()})
-    path = Path(steps=steps, model=str(data.get("model", "granular")), parameters=dict(data.get("parameters", {})),
-                initial=dict(data.get("initial", {"state": "table5"})), block=block,
+    path = Path(steps=steps, model=data.get("model", "granular"), parameters=data.get("parameters", {}),
+                initial=data.get("initial", {"state": "table5"}), block=block,
                 samples=data.get("samples", 4000), rtol=data.get("rtol"), atol=data.get("atol", 1e-12),
                 substeps=data.get("substeps", 10), engine=data.get("engine"),
-                title=str(data.get("title", "")), source=source, lines=lines, positions=positions)
+                title=data.get("title", ""), source=source, lines=lines, positions=positions)
     return path.validate()

@@ -187,9 +187,20 @@ T33 = "hold"
                        capture_output=True, text=True)
     assert r.returncode == 1
     assert "step 2 (shear)" in r.stderr and "no velocity gradient satisfies the held T11, T22, T33" in r.stderr
-    with open(tmp_path / "failing.csv") as fh:
+    assert f"to {tmp_path / 'failing.partial.csv'}" in r.stderr
+    assert not (tmp_path / "failing.csv").exists()          # a failed run never writes NAME.csv
+    with open(tmp_path / "failing.partial.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert float(rows[-1]["t"]) == pytest.approx(1.0) and len(rows) > 100
+    # an earlier complete run's CSV is kept when a later run of the same name fails
+    (tmp_path / "failing.csv").write_text("complete\n")
+    subprocess.run([sys.executable, "-m", "symgran", "run", str(failing), "--out", str(tmp_path)],
+                   capture_output=True, text=True)
+    assert (tmp_path / "failing.csv").read_text() == "complete\n"
+    # --out naming a file is refused before anything runs
+    r = subprocess.run([sys.executable, "-m", "symgran", "run", str(failing), "--out", str(bad)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and f"--out {bad}: is a file, not a folder" in r.stderr
 
 
 def test_the_implicit_engine_agrees_with_casadi_at_first_order(model):
