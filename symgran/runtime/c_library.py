@@ -46,12 +46,18 @@ def _text_of(lib, model_name, what):
 def _model_library(model, src: Path, compiler):
     """(path, handle) of the model's library: the one built at install when it was built from this
     very C text, else the text compiled into the cache now (said, when an installed one is older)."""
-    from .compile import CompileError, compile_source
+    from .compile import CompileError, compile_source, load_library
     from ..native.sources import installed_library, kernels_digest, model_library_stem, model_library_text
     stem, text = model_library_stem(model.name), src.read_text()
     installed = installed_library(src.parent, stem) if compiler is None else None
     if installed is not None:
-        lib = ctypes.CDLL(str(installed))
+        try:
+            lib = load_library(installed)
+        except CompileError as exc:
+            warnings.warn(f"symgran: {exc}; compiling {src.name} into the cache instead", RuntimeWarning,
+                          stacklevel=4)
+            installed = None
+    if installed is not None:
         if _text_of(lib, model.name, "kernels_sha256") == kernels_digest(text):
             return installed, lib
         built = _text_of(lib, model.name, "source_hash")
@@ -60,7 +66,7 @@ def _model_library(model, src: Path, compiler):
         warnings.warn(f"symgran: {installed.name} was built at install {why}; compiling {src.name} into the cache "
                       f"(`pip install -e .` builds it in)", RuntimeWarning, stacklevel=4)
     path = compile_source(model_library_text(model.name, text, len(model.parameter_names)), stem, compiler)
-    lib = ctypes.CDLL(str(path))
+    lib = load_library(path)
     built = _text_of(lib, model.name, "source_hash")
     if built != model.numpy.SOURCE_HASH:
         raise CompileError(f"{src} was generated from source {built[:12]}..., the numpy module from "

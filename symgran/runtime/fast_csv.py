@@ -21,11 +21,11 @@ __all__ = ["csv_rows", "repr_many"]
 @functools.lru_cache(maxsize=None)
 def _library():
     """The formatter built at install (``symgran.native.sources``), else compiled into the cache now."""
-    from .compile import CompileError, compile_source
+    from .compile import CompileError, compile_source, load_library
     from ..native.sources import CSV_STEM, HERE, csv_formatter_text, installed_library
     try:
         path = installed_library(HERE, CSV_STEM) or compile_source(csv_formatter_text(), CSV_STEM)
-        lib = ctypes.CDLL(str(path))
+        lib = load_library(path)
     except CompileError as exc:
         warnings.warn(f"symgran: {exc}; CSV values are formatted in Python instead (slower)", RuntimeWarning,
                       stacklevel=3)

@@ -231,7 +231,7 @@ def test_generated_c_and_the_fused_step_are_strict_c99(name, tmp_path):
     for label, text in (("kernels", src), ("kernels + fused step", src + defines + step)):
         f = tmp_path / "strict.c"
         f.write_text(text)
-        r = subprocess.run([find_compiler(), "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-c",
+        r = subprocess.run([*find_compiler(), "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-c",
                             str(f), "-o", str(tmp_path / "strict.o")], capture_output=True, text=True)
         assert r.returncode == 0, f"{label}: {r.stderr[-1500:]}"
 
