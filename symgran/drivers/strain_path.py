@@ -29,6 +29,7 @@ CSV_COLUMNS = (["t"] + [f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
                + ["T11", "T22", "T33", "T12", "T13", "T23", "p", "J", "gamma",
                   "J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s",
                   "phi_c", "eps_v", "I", "kappa", "Gamma", "dissipation", "det_B_minus_1"])
+DRIFT_TOLERANCE = 1e-8      # |det Be - 1| and the mass balance's relative drift a run may reach
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +112,20 @@ class Trajectory:
                 "min_eigenvalue_Be": float(np.min(np.linalg.eigvalsh(B)[:, 0])),
                 "min_phi_s": float(np.min(self.x[:, 7])), "max_phi_s": float(np.max(self.x[:, 7]))}
 
+    def first_violation(self, drift_tol=DRIFT_TOLERANCE):
+        """(row, what) of the first row whose stress or dissipation is not finite, else whatever
+        ``state_violation`` finds; None when every row holds."""
+        found = state_violation(np.column_stack([self.x, self.J]), self.x[0, 7] * self.J[0] / self.x[0, 0],
+                                drift_tol)
+        cols = [c for c in self.columns if c in ("T11", "T22", "T33", "T12", "T13", "T23", "p", "dissipation")]
+        bad = ~np.all(np.isfinite(np.column_stack([self.columns[c] for c in cols])), axis=1) if cols else None
+        if bad is not None and bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            if found is None or k < found[0]:
+                names = [c for c in cols if not np.isfinite(self.columns[c][k])]
+                found = (k, f"{', '.join(names)} not finite")
+        return found
+
     def write_csv(self, path, curve=None, curve_name="curve", mode="w", header=True):
         """The normative columns (then any extra ones), each value as repr(float): shortest exact round trip.
 
@@ -136,6 +151,38 @@ class Trajectory:
                 fh.write((",".join(_csv_field(c) for c in cols) + "\r\n").encode())
             for block in blocks:
                 fh.write(block)
+
+
+def state_violation(X, mass0, drift_tol=DRIFT_TOLERANCE):
+    """(row, what) of the first row of full states X ([model states, J, ...]) that is not finite,
+    leaves the admissible set (J_se > 0, phi_s > 0, Be positive definite), or lets |det Be - 1| or
+    the relative drift of the mass balance phi_s J / J_se pass ``drift_tol``; None when all hold.
+    The integrator must hold the invariants: a run past them is no result."""
+    if len(X) == 0:
+        return None
+    checks = []
+    finite = np.all(np.isfinite(X), axis=1)
+    checks.append((~finite, lambda k: "the state is not finite"))
+    Xf = np.where(finite[:, None], X, 1.0)
+    J_se, phi, J = Xf[:, 0], Xf[:, 7], Xf[:, 8]
+    checks.append((J_se <= 0, lambda k: f"J_se = {float(X[k, 0])!r} left (0, inf)"))
+    checks.append((phi <= 0, lambda k: f"phi_s = {float(X[k, 7])!r} left (0, phi_J)"))
+    B = sym_matrix(Xf[:, 1:7])
+    det = np.linalg.det(B)
+    with np.errstate(all="ignore"):
+        checks.append((np.linalg.eigvalsh(B)[:, 0] <= 0, lambda k: "Be is not positive definite"))
+        checks.append((np.abs(det - 1) > drift_tol,
+                       lambda k: f"|det Be - 1| = {abs(det[k] - 1):.4g} passed {drift_tol:g}"))
+        drift = np.abs(phi * J / J_se / mass0 - 1)
+        checks.append((drift > drift_tol, lambda k: f"the mass balance phi_s J / J_se drifted by {drift[k]:.4g} "
+                                                    f"(more than {drift_tol:g})"))
+    first = None
+    for bad, what in checks:
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            if first is None or k < first[0]:
+                first = (k, what(k))
+    return first
 
 
 def _csv_field(value):

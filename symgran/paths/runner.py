@@ -27,7 +27,7 @@ from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
 from ..drivers.rates import FreeDirections
 from ..drivers.implicit_engine import run_implicit_step
-from ..drivers.strain_path import StrainSegments, partial_trajectory
+from ..drivers.strain_path import StrainSegments, partial_trajectory, state_violation
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .progress import Progress
@@ -183,6 +183,7 @@ class _Run:
         self.state = self.strain.initial(np.asarray(x0, dtype=float))          # x, J, gamma (, u, u', dissipated)
         self.t = 0.0
         self.T, self.X, self.L, self.S, self.C = [np.array([0.0])], [self.state[None]], [], [np.array([0])], []
+        self.mass0 = self.state[7] * self.state[8] / self.state[0]      # phi_s J / J_se at the start
         self.cycles = ()              # the cycle numbers of the repeats being run, outermost first
         self.number = -1              # the number of the step being run, in the order the steps run
         self.notes = []
@@ -190,9 +191,16 @@ class _Run:
         self.nested = _nested(path.steps)
 
     # -- rows -----------------------------------------------------------------------------------------
-    def _append(self, t, X, L):
+    def _append(self, t, X, L, label):
         if not self.L:        # the path's first row: L at its start, from the first piece
             self.L.append(np.asarray(self._L_start, dtype=float).reshape(1, 9))
+        bad = state_violation(X, self.mass0)
+        if bad is not None:   # nothing past the first row that breaks the state's invariants is kept
+            k, what = bad
+            self.bar.close()
+            raise PathError(f"{label}: {what} at t = {float(t[k])!r} s, state {X[k, :8].tolist()}; the integrator "
+                            f"no longer holds the state (a tighter rtol may)",
+                            self.trajectory((t[:k], X[:k], L[:k])))
         self.T.append(t)
         self.X.append(X)
         self.L.append(L)
@@ -303,7 +311,7 @@ class _Run:
                     if k == 0:            # reached where the piece starts: that row is already the last one
                         break
                     rows = tuple(r[:k] for r in rows)
-            self._append(*rows)
+            self._append(*rows, label)
             self.bar.update(self.t, label)
             if reached:
                 break
@@ -400,4 +408,10 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
     for n, node in enumerate(path.steps):
         run.run(node, (n,), (node,))
     bar.close()
-    return PathResult(run.trajectory(), run.notes)
+    traj = run.trajectory()
+    bad = traj.first_violation()
+    if bad is not None:                   # the stress or dissipation of a state that held
+        k, what = bad
+        raise PathError(f"{path.source or 'path'}: step {int(traj.step_index[k]) + 1}: {what} at t = "
+                        f"{float(traj.t[k])!r} s, state {traj.x[k].tolist()}", traj.head(k))
+    return PathResult(traj, run.notes)
