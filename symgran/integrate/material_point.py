@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..runtime.tensors import SYM_INDEX as _SYM
+from ..runtime.validate import InvalidInputError, check_parameters
 from ..runtime.tensors import sym_components as _components
 from ..runtime.tensors import sym_matrix as _to_matrix
 
@@ -244,8 +245,15 @@ def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_N
     """
     x_n = np.atleast_2d(np.asarray(x_n, dtype=float))
     L = np.broadcast_to(np.atleast_2d(np.asarray(L, dtype=float)), (x_n.shape[0], 9)).copy()
-    if not (np.isfinite(h) and h > 0):
+    if isinstance(h, bool) or not (np.isfinite(h) and h > 0):
         raise ValueError(f"step size h = {h!r} must be finite and > 0")
+    meta = getattr(kernels, "metadata", kernels)
+    p = check_parameters(p, meta.PARAMETER_NAMES, meta.PARAMETER_BOUNDS)      # InvalidInputError, named
+    if x_n.shape[1:] != (8,):
+        raise InvalidInputError(f"state x_n must have shape (8,) or (N, 8); got {x_n.shape}")
+    bad = _inadmissible(x_n, L, p, meta.PARAMETER_NAMES)
+    if bad.any():                # each point has its own status: the others are computed as if alone
+        return _with_failed_points(kernels, x_n, L, h, p, tol, max_iterations, tangent, bad)
     if hasattr(kernels, "material_point_step"):     # the generated C library: the fused C step
         return _fused_update(kernels, x_n, L, h, p, tol, max_iterations, tangent)
     xp, dxp = _predictor(x_n, L, h)
@@ -281,6 +289,45 @@ def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_N
     converged = converged & ~bad
     message = _message(converged, res, x_n, max_iterations)
     return StepResult(x_new, T, dx_dL, dT_dL, converged, iterations, res, message, njev, counters["nfev"])
+
+
+def _inadmissible(x_n, L, p, names):
+    """Per point: the reason its input cannot be stepped ('' when it can): non-finite x or L,
+    J_se <= 0, phi_s outside (0, phi_J), Be not symmetric positive definite or |det Be - 1| > 1e-8."""
+    why = np.full(x_n.shape[0], "", dtype=object)
+    phi_J = p[..., names.index("phi_J")] if "phi_J" in names else 1.0
+    finite = np.all(np.isfinite(x_n), axis=1) & np.all(np.isfinite(L), axis=1)
+    why[~finite] = "a non-finite entry in x or L"
+    xs = np.where(finite[:, None], x_n, 1.0)
+    B = _to_matrix(xs[:, 1:7])
+    with np.errstate(all="ignore"):
+        lam = np.linalg.eigvalsh(B)[:, 0]
+        det = np.linalg.det(B)
+    for bad, text in ((xs[:, 0] <= 0, "J_se <= 0"), ((xs[:, 7] <= 0) | (xs[:, 7] >= phi_J), "phi_s outside (0, phi_J)"),
+                      (lam <= 0, "Be not positive definite"), (np.abs(det - 1) > 1e-8, "|det Be - 1| > 1e-8")):
+        why[finite & bad & (why == "")] = text
+    return why
+
+
+def _with_failed_points(kernels, x_n, L, h, p, tol, max_iterations, tangent, why):
+    """The step of the admissible points, NaN and converged = False (with the reason) for the others."""
+    bad = why != ""
+    n, good = x_n.shape[0], np.flatnonzero(why == "")
+    out = StepResult(np.full((n, 8), np.nan), np.full((n, 6), np.nan), np.full((n, 8, 9), np.nan),
+                     np.full((n, 6, 9), np.nan), np.zeros(n, dtype=bool), np.zeros(n, dtype=int),
+                     np.full(n, np.nan), "", 0, 0)
+    if good.size:
+        r = material_point_update(kernels, x_n[good], L[good], h, p, tol, max_iterations, tangent)
+        for name in ("x", "stress", "dx_dL", "dT_dL", "converged", "iterations", "residual"):
+            getattr(out, name)[good] = getattr(r, name)
+        out.njev, out.nfev = r.njev, r.nfev
+    k = int(np.flatnonzero(bad)[0])
+    out.message = (f"{int(bad.sum())} of {n} points have inputs that cannot be stepped; first: index {k}, "
+                   f"{why[k]}, state {x_n[k].tolist()}"
+                   + ("" if not good.size or np.all(out.converged[good]) else
+                      f"; {int((~out.converged[good]).sum())} more did not converge, first index "
+                      f"{int(good[np.flatnonzero(~out.converged[good])[0]])}"))
+    return out
 
 
 def _message(converged, res, x_n, max_iterations):

@@ -39,6 +39,7 @@ class CasadiBackend:
                               stacklevel=2)
         self._f = chosen
         self._maps = {}
+        self.metadata = model.numpy        # names, units and bounds, as the generated module holds them
 
     def _call(self, name, *args):
         """Evaluate ``name`` on batch-first arrays; the last argument (parameters) is shared."""

@@ -88,6 +88,7 @@ class CLibrary:
         self.threads = int(threads)
         self.n_p = len(model.parameter_names)
         self.kind = "generated C"
+        self.metadata = model.numpy        # names, units and bounds, as the generated module holds them
         self._signatures = model.numpy.C_SIGNATURES
         self._fns = {}
         for name, (args, shapes) in self._signatures.items():

@@ -201,3 +201,26 @@ def test_frechet_derivative_is_the_block_exponential():
         X, dX = _expm_and_frechet(A, D)
         np.testing.assert_allclose(X, ref[:, 0, :3, :3], rtol=1e-12, atol=1e-14 * np.max(np.abs(ref)))
         np.testing.assert_allclose(dX, ref[:, :, :3, 3:], rtol=1e-10, atol=1e-13 * np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "casadi", "fused C"])
+def test_every_backend_keeps_per_point_statuses_and_checks_its_inputs(model, P, backend):
+    """One bad point fails alone, with its reason; the others are what they are in a batch of their own."""
+    from symgran.runtime.validate import InvalidInputError
+    from symgran.integrate.material_point import material_point_update
+    kernels = {"numpy": model.numpy, "casadi": model.casadi_backend(), "fused C": model.c_library()}[backend]
+    x = np.tile(table5_state(), (5, 1))
+    L = np.tile(simple_shear_L(0.7), (5, 1))
+    L[1, 1] = np.nan                               # a NaN in one point's L
+    x[2, 7] = 0.9                                  # phi_s > phi_J
+    x[3, 0] = -0.5                                 # J_se < 0
+    r = material_point_update(kernels, x, L, 1e-3, P)
+    assert list(r.converged) == [True, False, False, False, True]
+    alone = material_point_update(kernels, x[[0, 4]], L[[0, 4]], 1e-3, P)
+    np.testing.assert_array_equal(r.x[[0, 4]], alone.x)
+    assert np.all(np.isnan(r.x[[1, 2, 3]]))
+    assert "3 of 5 points have inputs that cannot be stepped; first: index 1, a non-finite entry" in r.message
+    bad_P = P.copy()
+    bad_P[model.parameter_names.index("G_s")] = -1.0
+    with pytest.raises(InvalidInputError, match=r"parameter G_s = -1.0 is outside its allowed range"):
+        material_point_update(kernels, x, L, 1e-3, bad_P)
