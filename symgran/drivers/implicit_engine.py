@@ -64,7 +64,7 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
             r, L, ok, msg = _substep(model, x, lambda u, k=k: L_at(k, u), h, u, fd, P,
                                      targets_all[k - 1] if fd is not None else None, tol, max_iterations)
             if not ok:
-                raise PathError(f"implicit step failed in {step.label or 'unnamed'} at t = {t!r} (h = {h!r}), "
+                raise PathError(f"implicit step failed in {step.label or 'unnamed'} at t = {float(t)!r} (h = {float(h)!r}), "
                                 f"state {x.tolist()}: {msg}",
                                 partial_trajectory(model, P, T_out, X_out, L_out, S_out))
             if fd is not None:

@@ -258,7 +258,7 @@ class _Run:
         return sol.u, sigma
 
     def _unsolved(self, k, step, t, x, sol):
-        where = f"in step {k} ({step.label or 'unnamed'}) at t = {float(t)!r}, state {x[:8].tolist()}"
+        where = f"in step {k + 1} ({step.label or 'unnamed'}) at t = {float(t)!r}, state {x[:8].tolist()}"
         held = ", ".join(self.fd.names)
         if sol.status == NO_SOLUTION:
             return self.fail(f"no velocity gradient satisfies the held {held} {where}: {sol.describe()}")
@@ -291,7 +291,7 @@ class _Run:
                                              z_prev, ts[j] - t_prev)
                 stalled = stalled + 1 if t_new <= t_prev else 0
                 if stalled > 2:
-                    raise self.fail(f"branch switching at D.I = 0 makes no progress in step {k} "
+                    raise self.fail(f"branch switching at D.I = 0 makes no progress in step {k + 1} "
                                     f"({step.label or 'unnamed'}) at t = {float(t_new)!r}, state {x[:8].tolist()}: "
                                     f"D.I changes sign within the integration tolerance; tighten rtol")
                 self.branch_switches.append((float(t_new), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
@@ -351,6 +351,7 @@ class _Run:
         sol = self.solve(dae, t_f, x_lo, z_lo)
         if not sol.ok:
             return self._unsolved(k, step, t_f, x_lo, sol)
-        return self.fail(f"IDAS failed in step {k} ({step.label or 'unnamed'}) on the {_BRANCH_NAMES[sigma]} branch "
+        return self.fail(f"IDAS failed in step {k + 1} ({step.label or 'unnamed'}) on the {_BRANCH_NAMES[sigma]} branch "
                          f"after t = {float(t_f)!r}, state {x_lo[:8].tolist()}, where freed rates exist "
-                         f"(u = {sol.u.tolist()}; {sol.describe()}): {str(exc).splitlines()[0]}")
+                         f"(u = {sol.u.tolist()}; {sol.describe()}); IDAS, whose t is the step's normalised time "
+                         f"(t - t_start) / duration: {str(exc).splitlines()[0]}")

@@ -239,7 +239,7 @@ def partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names=()):
 
 def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out, extra_names=()):
     """PathError naming step, time and state, carrying the history computed so far."""
-    return PathError(f"integration failed in step {k} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
+    return PathError(f"integration failed in step {k + 1} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
                      f"state {state[:8].tolist()}: {str(exc).splitlines()[0]}",
                      partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names))
 
@@ -342,5 +342,5 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
     bad = ~np.all(np.isfinite(traj.x), axis=1)
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
-        raise PathError(f"non-finite state at t = {traj.t[k]!r}", traj)
+        raise PathError(f"non-finite state at t = {float(traj.t[k])!r}", traj)
     return traj

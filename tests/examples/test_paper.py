@@ -203,7 +203,7 @@ def test_failed_integration_keeps_the_history_and_says_when(model):
              StrainStep(1.0, constant(simple_shear_L(-1e5 * GAMMA_DOT0)), "violent")]
     with pytest.raises(PathError) as err:
         run_strain_path(model, table5_state(mirror=True), steps, samples=200, max_num_steps=500)
-    assert "step 1 (violent)" in str(err.value) and "after t = 1.0" in str(err.value)
+    assert "step 2 (violent)" in str(err.value) and "after t = 1.0" in str(err.value)   # numbered from 1
     assert "state [" in str(err.value)
     partial = err.value.partial
     assert partial is not None and partial.t[-1] == pytest.approx(1.0) and len(partial.t) >= 50

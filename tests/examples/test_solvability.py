@@ -99,7 +99,7 @@ def test_the_run_stops_when_no_velocity_gradient_exists_and_keeps_the_history(mo
     with pytest.raises(PathError) as err:
         run_mixed_path(model, AFTER_HOLD, steps, samples=100)
     msg = str(err.value)
-    assert msg.startswith("no velocity gradient satisfies the held T11, T22, T33 in step 1 (jump) at t = 1.0")
+    assert msg.startswith("no velocity gradient satisfies the held T11, T22, T33 in step 2 (jump) at t = 1.0")
     assert "state [0.99388" in msg and "compaction slope s+ = -0.08" in msg
     partial = err.value.partial
     assert partial.t[-1] == pytest.approx(1.0) and len(partial.t) >= 50
@@ -114,5 +114,5 @@ def test_branch_switching_without_progress_fails_loudly(model, monkeypatch):
     from tests.conftest import table5_state
     monkeypatch.setattr(mixed._Run, "_crossing", lambda self, k, step, dae, single, sigma, t0, x0, z0, width:
                         (t0, x0, z0))
-    with pytest.raises(PathError, match="branch switching at D.I = 0 makes no progress in step 2 \\(ramp\\)"):
+    with pytest.raises(PathError, match="branch switching at D.I = 0 makes no progress in step 3 \\(ramp\\)"):
         run_mixed_path(model, table5_state(mirror=True), _reversal_steps(10.0, 0.75), samples=400)
