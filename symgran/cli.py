@@ -281,3 +281,6 @@ def main(argv=None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
+    except KeyboardInterrupt:        # every worker is ended (runtime.forked); files are whole or absent
+        print(f"symgran {args.command}: interrupted", file=sys.stderr)
+        return 130

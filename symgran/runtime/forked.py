@@ -12,7 +12,8 @@ Where a task raises in a child, the parent raises ``WorkerError`` naming the
 task, with the child's traceback, once every process is done (so the results
 of the others are not lost: they are on ``WorkerError.results``).  A child
 that dies without reporting (a signal, a crash in compiled code) is named the
-same way, with how it died.
+same way, with how it died.  An interrupt of the calling process (SIGINT) or any error there ends
+every worker before it propagates: none outlives the command.
 
 Fork is used on Linux only.  On macOS a forked child of a process that has
 loaded system frameworks may crash (Python's multiprocessing defaults to
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import traceback
 from typing import Callable, Mapping, Sequence
@@ -91,17 +93,35 @@ def run_shared(tasks: Sequence[str], run: Callable[[str], object], jobs: int,
             _child(share, run, w)
         os.close(w)
         children.append((pid, r, share))
+    try:
+        return _collect(tasks, shares[0], run, children)
+    except BaseException:                  # an interrupt (SIGINT) or an error here: no worker outlives it
+        for pid, r, _ in children:
+            if pid is not None:
+                os.kill(pid, signal.SIGTERM)
+        for pid, r, _ in children:
+            if pid is not None:
+                os.waitpid(pid, 0)
+            if r >= 0:
+                os.close(r)
+        raise
+
+
+def _collect(tasks, own_share, run, children):
+    """Run this process's share, then read every child's report."""
     results: dict[str, object] = {}
     errors: dict[str, str] = {}
-    for t in shares[0]:
+    for t in own_share:
         try:
             results[t] = run(t)
         except Exception:
             errors[t] = traceback.format_exc()
-    for pid, r, share in children:
+    for k, (pid, r, share) in enumerate(children):
         with os.fdopen(r, "rb") as fh:
             data = fh.read()
+        children[k] = (pid, -1, share)     # read and closed
         _, status = os.waitpid(pid, 0)
+        children[k] = (None, -1, share)    # reaped: its pid may be another process's now
         reported = json.loads(data) if data else {}
         for t in share:
             if t in reported.get("results", {}):

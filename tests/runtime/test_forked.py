@@ -109,3 +109,25 @@ def test_paper_cli_reports_every_figure_in_order_and_a_failure(monkeypatch, tmp_
     assert out.splitlines() == [f"wrote {tmp_path / 'a.csv'}", f"wrote {tmp_path / 'c.csv'}"]
     assert "symgran paper: b failed: step 0 (b) failed after t = 0.5" in err
     assert (tmp_path / "a.csv").read_text() != (tmp_path / "c.csv").read_text()    # two processes
+
+
+@needs_fork
+def test_an_interrupt_of_the_parent_ends_every_worker(tmp_path):
+    """SIGINT to `symgran paper all` left a worker running; now none outlives the interrupt."""
+    import time
+    pidfile = tmp_path / "child.pid"
+
+    def run(task):
+        if task == "a":                     # the parent's share: interrupted after the child started
+            while not pidfile.exists():
+                time.sleep(0.01)
+            raise KeyboardInterrupt
+        pidfile.write_text(str(os.getpid()))
+        time.sleep(60)
+        return task
+
+    with pytest.raises(KeyboardInterrupt):
+        run_shared(["a", "b"], run, 2, {"a": 2.0, "b": 1.0})
+    pid = int(pidfile.read_text())
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)                     # gone, and reaped
