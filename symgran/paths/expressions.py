@@ -12,6 +12,8 @@ import math
 
 import casadi as ca
 
+from ..runtime.validate import InvalidInputError
+
 __all__ = ["ExpressionError", "compile_expression"]
 
 FUNCTIONS = {"sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "exp": ca.exp, "log": ca.log, "sqrt": ca.sqrt,
@@ -25,8 +27,8 @@ MAX_LENGTH = 10_000        # characters of one expression
 MAX_NODES = 2_000          # operations and operands of one expression
 
 
-class ExpressionError(ValueError):
-    pass
+class ExpressionError(InvalidInputError):
+    """An expression that cannot be read or would not be a real number."""
 
 
 def _short(text, n=60):

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..drivers.rates import STRESS_INDEX, FreeDirections
+from ..runtime.validate import InvalidInputError
 from .expressions import ExpressionError, compile_expression
 from .positions import Positions
 
@@ -50,8 +51,10 @@ UNTIL_COLUMNS = ("t", "gamma", "J", "T11", "T22", "T33", "T12", "T13", "T23", "p
                  "eps_v", "kappa", "b11", "b22", "b33", "b12", "b13", "b23")
 
 
-class PathSpecError(ValueError):
-    """A load path that cannot run as written; the message names the key (and the line of a TOML file)."""
+class PathSpecError(InvalidInputError):
+    """A load path that cannot run as written; the message names the key (and the line of a TOML file).
+
+    An ``InvalidInputError``, the one class for bad input everywhere in symgran's Python API."""
 
 
 def is_number(value) -> bool:

@@ -32,3 +32,15 @@ def test_a_bad_path_file_is_named_and_exits_2(path, tmp_path, capsys):
     assert str(path) in err                 # the file is named
     assert "Traceback" not in err
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())    # nothing written
+
+
+def test_the_python_api_raises_one_class_for_bad_input(model):
+    """A bad path from Python, a bad expression, a bad state or parameter: all InvalidInputError."""
+    from symgran import InvalidInputError
+    from symgran.paths import Expression, Path, Step, run_path
+    with pytest.raises(InvalidInputError, match="samples must be an integer"):
+        run_path(Path(steps=[Step(1.0)], samples=True), model=model)
+    with pytest.raises(InvalidInputError, match="divides by zero"):
+        Expression("1/0")
+    with pytest.raises(InvalidInputError, match="parameter C = 1.5 is outside"):
+        model.parameters(C=1.5)
