@@ -201,7 +201,8 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     T0 = fd.weights @ np.asarray(model.numpy.stress(x0, P))
     target_fns = [targets.get(h, (lambda v: (lambda t: ca.SX(v)))(float(T0[k]))) for k, h in enumerate(fd.names)]
     externals = externals_for(model, graph)
-    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True}
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True,
+            "disable_internal_warnings": True}       # SUNDIALS' warnings: in the failure report, not raw
     total = sum(s.duration for s in steps)
     run = _Run(model, P, fd, rtol, atol)
     run.record(t0, np.concatenate([x0, [J0, gamma0]]), None, -1)

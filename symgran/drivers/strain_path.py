@@ -30,6 +30,7 @@ CSV_COLUMNS = (["t"] + [f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
                   "J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s",
                   "phi_c", "eps_v", "I", "kappa", "Gamma", "dissipation", "det_B_minus_1"])
 DRIFT_TOLERANCE = 1e-8      # |det Be - 1| and the mass balance's relative drift a run may reach
+RECOVERY_DEPTH = 6          # halvings of a failed step to keep the outputs before the failure
 
 
 @dataclass(frozen=True, eq=False)
@@ -272,7 +273,9 @@ class StrainSegments:
         self.externals = externals_for(model, graph)
         self.extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
         self.n_x = 10 + len(self.extra_names)
-        self.options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps)}
+        # SUNDIALS' own warnings would go to stderr raw; a failure is reported with its flag instead
+        self.options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps),
+                        "disable_internal_warnings": True}
 
     def initial(self, x0, J0=1.0, gamma0=0.0, dissipated0=0.0):
         """The full state vector at a path's start."""
@@ -290,10 +293,40 @@ class StrainSegments:
         sol = built.run(state, P_full)
         return sol, built.L_values_on_grid(sol, P_full)
 
+    def advance_keeping(self, state, step, t_start, n_out, depth=RECOVERY_DEPTH):
+        """``advance``, and on a failure the outputs reached before it: (X, L, exc or None).
+
+        CVODES gives nothing of a call that fails, so the step's outputs are integrated again in
+        halves, down to ``depth`` levels (1/64 of the step): the error then carries every output
+        before the one the integrator could not reach.  The rows are those halves' (each a fresh
+        integration), so they agree with an unfailed run to the tolerance, not to the bit.
+        """
+        try:
+            X, L = self.advance(state, step, t_start, n_out)
+            return X, L, None
+        except RuntimeError as exc:
+            if n_out < 2 or depth == 0:
+                return np.zeros((0, self.n_x)), np.zeros((0, 9)), exc
+            n1 = n_out // 2
+            d1 = step.duration * n1 / n_out
+            X1, L1, e1 = self.advance_keeping(state, _part(step, 0.0, d1), t_start, n1, depth - 1)
+            if e1 is not None or not len(X1):
+                return X1, L1, e1 or exc
+            X2, L2, e2 = self.advance_keeping(X1[-1], _part(step, d1, step.duration - d1), t_start + d1,
+                                              n_out - n1, depth - 1)
+            return np.concatenate([X1, X2]), np.concatenate([L1, L2]), e2 or exc
+
     def L_at_start(self, state, step, t_start, n_out):
         built = self.build(step, n_out)
         return call_into(built.L, {"t": 0.0, "x": state, "p": built.parameters(self.P, t_start, step.duration)},
                          ["L"])["L"]
+
+
+def _part(step, offset, duration):
+    """The part of ``step`` from ``offset`` (s after its start) lasting ``duration``."""
+    if step.clock == "local":
+        return StrainStep(duration, lambda s, L=step.L, a=offset: L(s + a), step.label, clock="local")
+    return StrainStep(duration, step.L, step.label)
 
 
 def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, samples=2000, t0=0.0,
@@ -327,11 +360,13 @@ def run_strain_path(model: Model, x0, steps, p=None, rtol=1e-10, atol=1e-12, sam
         grid = step_grid(step, total, samples, t_start)
         if k == 0:
             L_out.append(run.L_at_start(state, step, t_start, len(grid)))
-        try:
-            sol, L = run.advance(state, step, t_start, len(grid))
-        except RuntimeError as exc:
-            raise _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out,
-                           extra_names) from exc
+        sol, L, exc = run.advance_keeping(state, step, t_start, len(grid))
+        if exc is not None:
+            reached = len(sol)
+            T_out.append(grid[:reached]), X_out.append(sol), L_out.append(L), S_out.append(np.full(reached, k))
+            last = sol[-1] if reached else state
+            raise _failure(model, P, k, step, float(grid[reached - 1]) if reached else t_start, last, exc, T_out,
+                           X_out, L_out, S_out, extra_names) from exc
         T_out.append(grid)
         X_out.append(sol)
         L_out.append(L)

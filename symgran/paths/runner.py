@@ -343,12 +343,12 @@ class _Run:
                     self._sub_steps[key] = (step, sub)
             if not self.L:
                 self._L_start = self.strain.L_at_start(self.state, sub, t_a, n_out)
-            try:
-                X, L = self.strain.advance(self.state, sub, t_a, n_out)
-            except RuntimeError as exc:
-                err = PathError(f"integration failed after t = {t_a!r}, state {self.state[:8].tolist()}: "
+            X, L, exc = self.strain.advance_keeping(self.state, sub, t_a, n_out)
+            if exc is not None:       # the outputs reached before the failure are kept
+                last_t, last = (float(grid[len(X) - 1]), X[-1]) if len(X) else (t_a, self.state)
+                err = PathError(f"integration failed after t = {last_t!r}, state {last[:8].tolist()}: "
                                 f"{str(exc).splitlines()[0]}", None)
-                err.rows = (np.zeros(0), np.zeros((0, self.strain.n_x)), np.zeros((0, 9)))
+                err.rows = (grid[:len(X)], X, L)
                 raise err from exc
             return grid, X, L
         sub = StrainStep(b - a, _L_function(step, pieces_L, t_step, t_a, t_step + b, False), step.label or label)

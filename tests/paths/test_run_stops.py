@@ -56,3 +56,33 @@ def test_each_invariant_is_checked(row, message):
         assert found is None
     else:
         assert found[0] == 1 and message in found[1]
+
+
+class _FailsAfter:
+    """StrainSegments whose integration fails on any step that reaches past ``t_fail``; its rows
+    are t (the time of each output) in every column, so that the recovered ones can be read off."""
+
+    def __init__(self, t_fail):
+        from symgran.drivers.strain_path import StrainSegments
+        self.t_fail, self.n_x = t_fail, 10
+        self.advance_keeping = StrainSegments.advance_keeping.__get__(self)
+
+    def advance(self, state, step, t_start, n_out):
+        if t_start + step.duration > self.t_fail + 1e-12:
+            raise RuntimeError("CV_TOO_MUCH_WORK")
+        t = t_start + step.duration * np.arange(1, n_out + 1) / n_out
+        return np.tile(t[:, None], (1, self.n_x)), np.tile(t[:, None], (1, 9))
+
+
+@pytest.mark.parametrize("t_fail", [0.0, 0.37, 0.5, 0.999])
+def test_a_failed_step_keeps_every_output_reached_before_the_failure(t_fail):
+    from symgran.drivers import StrainStep, constant
+    step = StrainStep(1.0, constant(np.zeros(9)))
+    X, L, exc = _FailsAfter(t_fail).advance_keeping(np.zeros(10), step, 0.0, 128)
+    assert str(exc) == "CV_TOO_MUCH_WORK"
+    reached = np.arange(1, 129) / 128
+    expected = reached[reached <= t_fail + 1e-12]
+    # halved down to 1/64 of the step: at most two of the 128 outputs before the failure are lost
+    assert len(X) >= len(expected) - 2 and np.all(X[:, 0] <= t_fail + 1e-12)
+    np.testing.assert_array_equal(X[:, 0], expected[:len(X)])
+    assert len(L) == len(X)
