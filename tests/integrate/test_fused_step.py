@@ -37,8 +37,12 @@ def test_fused_step_is_the_numpy_step(model, P, h):
     L = np.vstack([L, rng.normal(scale=0.5, size=(100, 9))])
     a = material_point_update(model.numpy, x, L, h, P)
     b = material_point_update(model.c_library(), x, L, h, P)
-    assert np.array_equal(a.converged, b.converged) and a.converged[:300].all()
-    ok = a.converged
+    assert a.converged[:300].all() and b.converged[:300].all()
+    # The 100 far random states send Newton across the kinks, and on a few of them whether it ends
+    # below tol is decided by rounding (with any generated kernels: a relative change of 1e-13 in a3
+    # flips one), so there the flags agree in the mean and the results are compared where both converged.
+    assert np.mean(a.converged[300:] == b.converged[300:]) >= 0.95
+    ok = a.converged & b.converged
     assert _rel(a.x[ok], b.x[ok], 0) < 1e-12
     assert _rel(a.stress[ok], b.stress[ok], 0) < 1e-11
     assert _rel(a.dx_dL[ok], b.dx_dL[ok], (0, 2)) < 1e-9        # per state row, over all points and L_ij
