@@ -3,15 +3,21 @@
 A :class:`Program` is a list of assignments ``w_k = e_k(inputs, w_<k)`` and
 named output blocks, built by common-subexpression elimination.  Jacobians are
 derived *on the program* by forward-mode differentiation over the assignments,
-so each ``diff`` acts on one small expression.  This keeps derivation time and
-code size near-linear in the model (about 1 s and 1,600 operations for the
+so each derivative acts on one small expression.  This keeps derivation time
+and code size near-linear in the model (about 1 s and 1,700 operations for the
 rhs with its full Jacobian) where whole-tree ``Matrix.jacobian`` needs ~100 s.
+The rules are the kink-safe ones of ``symgran.symbolic.guards.tangent``: a
+branch's derivative, chain rule included, stays inside the branch that selects
+it, so an intermediate that is non-finite outside its branch never meets the
+branch's 0.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import sympy as sp
+
+from ..symbolic.guards import tangent
 
 __all__ = ["Block", "Program", "program_from", "with_jacobians"]
 
@@ -83,52 +89,43 @@ def with_jacobians(prog: Program, requests, prefix="d") -> Program:
         for v in wrt:
             if v not in all_vars:
                 all_vars.append(v)
+    # each variable's own tangent; an intermediate's is added as it is differentiated
+    seeds = {v: {j: sp.Integer(1)} for j, v in enumerate(all_vars)}
     index = {v: j for j, v in enumerate(all_vars)}
-    derivs: dict[sp.Symbol, dict[int, sp.Expr]] = {}
     names = _symbols(prefix + "w")
     assignments = list(prog.assignments)
 
-    def gradient(expr):
-        grad: dict[int, sp.Expr] = {}
-        # branch conditions: piecewise constant, derivative 0.  (Not every Boolean: a SymPy Symbol is
-        # one, and a bare intermediate symbol as a block output carries its derivative.)
-        if isinstance(expr, (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction,
-                             sp.logic.boolalg.BooleanAtom)):
-            return grad
-        for a in sorted(expr.free_symbols, key=sp.default_sort_key):
-            if a in index:
-                terms = [(index[a], sp.diff(expr, a))]
-            elif derivs.get(a):
-                da = sp.diff(expr, a)
-                terms = [(j, da * dw) for j, dw in derivs[a].items()]
-            else:
-                continue
-            for j, term in terms:
-                if term != 0:
-                    grad[j] = grad.get(j, sp.Integer(0)) + term
-        return {j: g for j, g in grad.items() if g != 0}
+    def name(g):
+        s = next(names)
+        assignments.append((s, g))
+        return s
 
     for w, e in prog.assignments:
-        named = {}
-        for j, g in sorted(gradient(e).items()):
-            if g.is_Atom:
-                named[j] = g
-            else:
-                s = next(names)
-                assignments.append((s, g))
-                named[j] = s
-        derivs[w] = named
+        named = {j: (g if g.is_Atom else name(g)) for j, g in tangent(e, seeds, name).items()}
+        if named:
+            seeds[w] = named
     blocks = list(prog.blocks)
     for block_name, wrt, new_name in requests:
         b = prog.block(block_name)
         cols = [index[v] for v in wrt]
         exprs = []
         for out in b.exprs:
-            grad = gradient(sp.sympify(out))
+            grad = tangent(sp.sympify(out), seeds, name)
             exprs.extend(grad.get(j, sp.Integer(0)) for j in cols)
         blocks.append(Block(new_name, b.shape + (len(cols),), tuple(exprs)))
     # A second elimination merges what the derivative terms repeat.
-    return _eliminate(tuple(assignments), blocks, prefix)
+    return _prune(_eliminate(tuple(assignments), blocks, prefix))
+
+
+def _prune(prog: Program) -> Program:
+    """Without the assignments that no block needs (a partial named for a column no request keeps)."""
+    needed = set().union(*(sp.sympify(e).free_symbols for b in prog.blocks for e in b.exprs))
+    kept = []
+    for s, e in reversed(prog.assignments):
+        if s in needed:
+            kept.append((s, e))
+            needed |= e.free_symbols
+    return Program(tuple(reversed(kept)), prog.blocks)
 
 
 def _topological(assignments):

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..symbolic.derive import DerivedModel
+from ..symbolic.guards import derivative
 from .program import Program, program_from, with_jacobians
 
 __all__ = ["ProgramSet", "build_programs"]
@@ -64,7 +65,7 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     stress = program_from({"T": ((6,), list(d.stress))})
     stress_jac = with_jacobians(stress, [("T", x, "jac_T_x")])
     stress_jac_p = with_jacobians(stress, [("T", params, "jac_T_p")])
-    rate = [sum(sp.diff(d.stress[i], xj) * d.rhs[j] for j, xj in enumerate(x)) for i in range(6)]
+    rate = [sum(derivative(d.stress[i], xj) * d.rhs[j] for j, xj in enumerate(x)) for i in range(6)]
     stress_rate = program_from({"Tdot": ((6,), rate)})
     stress_rate_jac = with_jacobians(stress_rate, [("Tdot", x, "jac_x"), ("Tdot", L, "jac_L"),
                                                    ("Tdot", params, "jac_p")])

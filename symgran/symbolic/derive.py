@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from . import tensors as t
+from . import guards, tensors as t
 from .spec import ModelSpec
 
 __all__ = ["DerivedModel", "derive", "STRESS_NAMES"]
@@ -53,7 +53,7 @@ class DerivedModel:
 
 def energy_rate(spec: ModelSpec, rates, opaque=False) -> sp.Expr:
     X = (lambda e: sp.sympify(e)) if opaque else spec.expand
-    grad = [X(sp.diff(spec.energy, s)) for s in spec.state_symbols]
+    grad = [X(guards.derivative(spec.energy, s)) for s in spec.state_symbols]
     return X(spec.density) * sum(g * r for g, r in zip(grad, rates))
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from . import tensors as t
+from . import guards, tensors as t
 
 __all__ = ["Parameter", "Quantity", "Law", "Definition", "Certificate", "ModelSpec", "ModelBuilder", "SpecError"]
 
@@ -283,7 +283,7 @@ class ModelBuilder:
 
     def gradient_of_energy(self):
         self._require("energy")
-        return [sp.diff(self._energy, s) for s in (q.symbol for q in self.states)]
+        return [guards.derivative(self._energy, s) for s in (q.symbol for q in self.states)]
 
     def energy_rate_along(self, rates: dict):
         """ρ ∂Σ/∂x · ẋ for the given partial rates (missing states: zero rate)."""

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import sympy as sp
 
+from .guards import derivative
+
 __all__ = [
     "SYM_INDEX",
     "identity",
@@ -98,7 +100,7 @@ def d_scalar_d_symmetric(f, components) -> sp.Matrix:
     """
     out = sp.zeros(3, 3)
     for c, (i, j) in zip(components, SYM_INDEX):
-        g = sp.diff(f, c)
+        g = derivative(f, c)
         if i == j:
             out[i, i] = g
         else:
