@@ -210,6 +210,26 @@ def build(name="granular", distortional_dissipation=DD_DERIVED, doc=None):
     m.law("gamma_m_of", {"mu": (mu_arg, "1"), "eps_v": (eps_arg, "1")},
           gamma_m_of_r.subs(r_sym, mu_arg * k_s * eps_arg), "1", "gamma_m (48)-(49)")
     m.law("k_s", {}, k_s, "1", "normalised bulk modulus (19)")
+
+    # -- singular inputs: every generated function and Jacobian must be finite here (symgran verify) ----
+    # Table 5: the steady simple shear at L12 = gamma_dot0, eps_v(0) of Table 4, det Be_bar = 1.
+    g0, eps0, b11, b22, b12 = 0.758618, 6.1147e-3, 1 + 7.09029e-5, 1 - 1.41803e-5, 6.52235e-3
+    identity = {"b11": 1.0, "b22": 1.0, "b33": 1.0, "b12": 0.0, "b13": 0.0, "b23": 0.0}
+    table5 = {"J_se": 1 - eps0, "b11": b11, "b22": b22, "b33": 1 / (b11 * b22 - b12 ** 2), "b12": b12,
+              "b13": 0.0, "b23": 0.0, "phi_s": 0.6}
+    rest = {"J_se": 1.0, **identity, "phi_s": 0.6}
+    isotropic = {"L11": 0.1, "L22": 0.1, "L33": 0.1}
+    m.singular_point("rest", rest, doc="Be_bar = I, J_se = 1, L = 0 (59): p = 0, I = 0/0, gamma_e = 0")
+    m.singular_point("dilatation from rest", rest, isotropic,
+                     doc="D' = 0, D.I > 0 at the kink J_se = 1 of eps_v (Fig. 1)")
+    m.singular_point("Be = I with compaction", {**table5, **identity},
+                     {k: -v for k, v in isotropic.items()}, doc="gamma_e = 0 (g = -inf), D' = 0, D.I < 0, p > 0")
+    m.singular_point("Be = I with shear", {**table5, **identity}, {"L12": g0},
+                     doc="gamma_e = 0 (g = -inf) with I > 0")
+    m.singular_point("zero pressure", {**table5, "J_se": 1.0}, {"L12": g0}, doc="J_se = 1: p = 0, I = +inf")
+    m.singular_point("Table 5 with compaction", table5, {k: -v for k, v in isotropic.items()},
+                     doc="D' = 0 with D.I < 0: I = 0, the Macaulay bracket of compaction active")
+    m.singular_point("Table 5 at L = 0", table5, doc="I = 0, phi_c = phi_J (Fig. 3's second phase)")
     return m.build()
 
 

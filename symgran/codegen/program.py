@@ -13,7 +13,7 @@ branch's 0.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import sympy as sp
 
@@ -24,9 +24,14 @@ __all__ = ["Block", "Program", "program_from", "with_jacobians"]
 
 @dataclass(frozen=True)
 class Block:
+    """Named outputs, row-major; a Jacobian block says which block it differentiates (``of``) and in
+    which variables (``wrt``, their names: its last axis)."""
+
     name: str
     shape: tuple[int, ...]
     exprs: tuple[sp.Expr, ...]
+    of: str = ""
+    wrt: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -61,7 +66,7 @@ def _eliminate(assignments, blocks, prefix):
     merged = _topological(tuple(reps) + tuple((s, e) for (s, _), e in zip(assignments, reduced[:n])))
     out, k = [], n
     for b in blocks:
-        out.append(Block(b.name, b.shape, tuple(reduced[k:k + len(b.exprs)])))
+        out.append(replace(b, exprs=tuple(reduced[k:k + len(b.exprs)])))
         k += len(b.exprs)
     return Program(merged, tuple(out))
 
@@ -112,7 +117,8 @@ def with_jacobians(prog: Program, requests, prefix="d") -> Program:
         for out in b.exprs:
             grad = tangent(sp.sympify(out), seeds, name)
             exprs.extend(grad.get(j, sp.Integer(0)) for j in cols)
-        blocks.append(Block(new_name, b.shape + (len(cols),), tuple(exprs)))
+        blocks.append(Block(new_name, b.shape + (len(cols),), tuple(exprs), of=b.name,
+                            wrt=tuple(v.name for v in wrt)))
     # A second elimination merges what the derivative terms repeat.
     return _prune(_eliminate(tuple(assignments), blocks, prefix))
 

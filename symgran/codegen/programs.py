@@ -25,11 +25,13 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from ..symbolic.derive import DerivedModel
+from ..symbolic.derive import STRESS_NAMES, DerivedModel
 from ..symbolic.guards import derivative
 from .program import Program, program_from, with_jacobians
 
-__all__ = ["ProgramSet", "build_programs"]
+__all__ = ["ProgramSet", "build_programs", "block_rows", "ENERGETICS_NAMES"]
+
+ENERGETICS_NAMES = ("stress_power", "energy_rate", "dissipation")
 
 
 @dataclass(frozen=True)
@@ -77,3 +79,10 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
     return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, rhs_jac_p, stress, stress_jac, stress_jac_p,
                       stress_rate, stress_rate_jac, energetics, energetics_jac, energy, outputs, laws)
+
+
+def block_rows(spec) -> dict:
+    """The names of the entries of each value block above (a Jacobian block adds its ``wrt``)."""
+    states = tuple(q.name for q in spec.states)
+    return {"f": states, "elastic": states, "inelastic": states, "T": STRESS_NAMES, "Tdot": STRESS_NAMES,
+            "energetics": ENERGETICS_NAMES, "energy": (), "outputs": tuple(q.name for q, _ in spec.outputs)}

@@ -1,6 +1,7 @@
 """Render the generated numpy, CasADi and C modules for one model."""
 from __future__ import annotations
 
+import dataclasses
 import textwrap
 
 import sympy as sp
@@ -10,7 +11,7 @@ from .c_printer import SymgranCPrinter
 from .casadi_printer import CasadiPrinter
 from .numpy_printer import SymgranNumPyPrinter
 from .program import Program
-from .programs import ProgramSet
+from .programs import ENERGETICS_NAMES, ProgramSet, block_rows
 
 __all__ = ["render_numpy", "render_casadi", "render_c", "header", "C_FUNCTIONS"]
 
@@ -49,9 +50,12 @@ def _metadata(d: DerivedModel, source_hash) -> str:
         ("OUTPUT_NAMES", tuple(q.name for q, _ in s.outputs)),
         ("OUTPUT_UNITS", tuple(q.unit for q, _ in s.outputs)),
         ("OUTPUT_DOCS", tuple(q.doc for q, _ in s.outputs)),
-        ("ENERGETICS_NAMES", ("stress_power", "energy_rate", "dissipation")),
+        ("ENERGETICS_NAMES", ENERGETICS_NAMES),
         ("LAWS", {law.name: tuple(a.name for a in law.arguments) for law in s.laws}),
         ("STRESS_IS_DERIVED", s.stress_is_derived),
+        # inputs where the model is singular or at a kink, or at rest (ModelBuilder.singular_point)
+        ("SINGULAR_POINTS", tuple({"label": q.label, "x": q.state, "L": q.inputs, "doc": q.doc}
+                                  for q in s.singular_points)),
     ]
     return "\n".join(f"{k} = {v!r}" for k, v in items) + "\n"
 
@@ -124,7 +128,7 @@ def _names(d: DerivedModel):
 def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str) -> str:
     names = _names(d)
     parts = [head, f'"""Numpy functions of model {d.spec.name!r} (batch-first; see symgran.codegen.programs)."""\n',
-             _NUMPY_PRELUDE, "\n", _metadata(d, source_hash), _c_signatures(progs)]
+             _NUMPY_PRELUDE, "\n", _metadata(d, source_hash), _c_signatures(d, progs)]
     funcs = [
         ("rhs", "Right-hand side f(x, L, p) of (6), (9), (28): shape (..., 8).", ("x", "L", "p"), progs.rhs),
         ("rate_parts", "Elastic rate (Gamma = 0, phi_s fixed) and inelastic rate, each (..., 8).",
@@ -174,9 +178,8 @@ def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str
 
 
 def _rename(prog: Program, sub):
-    from .program import Block
     return Program(tuple((s, e.xreplace(sub)) for s, e in prog.assignments),
-                   tuple(Block(b.name, b.shape, tuple(e.xreplace(sub) for e in b.exprs)) for b in prog.blocks))
+                   tuple(dataclasses.replace(b, exprs=tuple(e.xreplace(sub) for e in b.exprs)) for b in prog.blocks))
 
 
 # ---------------------------------------------------------------- casadi
@@ -287,10 +290,22 @@ _C_PRELUDE = '''
 '''
 
 
-def _c_signatures(progs: ProgramSet) -> str:
-    """C_SIGNATURES: name -> (arguments, output block shapes) of the C module's functions."""
+def _c_signatures(d: DerivedModel, progs: ProgramSet) -> str:
+    """C_SIGNATURES: name -> (arguments, output block shapes) of the C module's functions, and
+    BLOCK_ENTRIES: name -> for each output block (its value, the names of its rows, of its columns),
+    the names given as the module constant that holds them (STATE_NAMES, ...), so that each entry
+    has a name: entry (r, c) of ("f", "STATE_NAMES", "INPUT_NAMES") is d f[STATE_NAMES[r]] / d
+    INPUT_NAMES[c]; an empty name is no axis."""
     table = {name: (args, tuple(b.shape for b in getattr(progs, name).blocks)) for name, args, _ in C_FUNCTIONS}
-    return f"C_SIGNATURES = {table!r}\n"
+    s = d.spec
+    constants = {tuple(q.name for q in s.states): "STATE_NAMES", tuple(q.name for q in s.inputs): "INPUT_NAMES",
+                 tuple(p.name for p in s.parameters): "PARAMETER_NAMES", STRESS_NAMES: "STRESS_NAMES",
+                 ENERGETICS_NAMES: "ENERGETICS_NAMES", tuple(q.name for q, _ in s.outputs): "OUTPUT_NAMES", (): ""}
+    rows = block_rows(s)
+    entries = {name: tuple((b.of or b.name, constants.get(rows[b.of or b.name], rows[b.of or b.name]),
+                            constants.get(b.wrt, b.wrt)) for b in getattr(progs, name).blocks)
+               for name, _, _ in C_FUNCTIONS}
+    return f"C_SIGNATURES = {table!r}\nBLOCK_ENTRIES = {entries!r}\n"
 
 
 def _c_function(model, name, doc, args, prog: Program, spec_names, printer):

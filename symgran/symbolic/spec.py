@@ -15,7 +15,8 @@ import sympy as sp
 
 from . import guards, tensors as t
 
-__all__ = ["Parameter", "Quantity", "Law", "Definition", "Certificate", "ModelSpec", "ModelBuilder", "SpecError"]
+__all__ = ["Parameter", "Quantity", "Law", "Definition", "Certificate", "SingularPoint", "ModelSpec", "ModelBuilder",
+           "SpecError"]
 
 
 class SpecError(ValueError):
@@ -109,6 +110,22 @@ class Certificate:
 
 
 @dataclass(frozen=True)
+class SingularPoint:
+    """A state and velocity gradient where the model is singular or not smooth, or at rest.
+
+    Plain data: ``state`` in state order, ``inputs`` in input order (L row-major).
+    ``symgran verify`` ("finite at singular points") evaluates every generated
+    function and Jacobian there and requires finite values; the generated
+    modules carry the points as ``SINGULAR_POINTS``.
+    """
+
+    label: str
+    state: tuple[float, ...]
+    inputs: tuple[float, ...]
+    doc: str = ""
+
+
+@dataclass(frozen=True)
 class ModelSpec:
     """Everything the toolkit needs to derive and emit one model."""
 
@@ -129,6 +146,7 @@ class ModelSpec:
     definitions: tuple[Definition, ...] = field(default=())
     certificate: Certificate | None = None
     distortional_rate: tuple[sp.Expr, ...] = field(default=())
+    singular_points: tuple[SingularPoint, ...] = field(default=())
 
     def expand(self, expr):
         """Substitute every opaque definition (latest first), giving plain expressions."""
@@ -194,6 +212,7 @@ class ModelBuilder:
         self._definitions: list[Definition] = []
         self._certificate = None
         self._distortional: dict[str, sp.Expr] = {}
+        self._singular_points: list[SingularPoint] = []
 
     # -- symbols ---------------------------------------------------------
     def state(self, name: str) -> sp.Symbol:
@@ -222,6 +241,29 @@ class ModelBuilder:
         self._parameters.append(Parameter(name, sym, float(default), unit, lower, upper, lower_open,
                                           upper_open, source, doc))
         return sym
+
+    def singular_point(self, label: str, state: dict, L: dict | None = None, doc: str = ""):
+        """Declare an input where the model is singular or at a kink, or at rest, for ``symgran verify``.
+
+        ``state`` gives every state component by name, ``L`` the nonzero
+        components of the velocity gradient by name (``{"L12": 0.7}``; the
+        rest 0, all 0 when omitted).  The check "finite at singular points"
+        evaluates every generated function and Jacobian there.
+        """
+        if not label or any(q.label == label for q in self._singular_points):
+            raise SpecError(f"singular point {label!r}: the label must be new and not empty")
+        names = [q.name for q in self.states]
+        missing = [n for n in names if n not in state]
+        unknown = [n for n in state if n not in names] + [n for n in (L or {}) if n not in _INPUT_NAMES]
+        if missing or unknown:
+            raise SpecError(f"singular point {label!r}: " + "; ".join(
+                (["missing states " + ", ".join(missing)] if missing else [])
+                + (["unknown names " + ", ".join(unknown)] if unknown else [])))
+        values = [state[n] for n in names] + list((L or {}).values())
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+            raise SpecError(f"singular point {label!r}: every value must be a finite number")
+        self._singular_points.append(SingularPoint(label, tuple(float(state[n]) for n in names),
+                                                   tuple(float((L or {}).get(n, 0.0)) for n in _INPUT_NAMES), doc))
 
     def define(self, name, expr, sign="real", doc=""):
         """An opaque named quantity; ``sign`` in {"real", "nonnegative", "positive"}.
@@ -357,4 +399,5 @@ class ModelBuilder:
             stress_is_derived=self._stress_override is None,
             definitions=tuple(self._definitions), certificate=self._certificate,
             distortional_rate=tuple(self._distortional.get(n, sp.Integer(0)) for n in _STATE_NAMES),
+            singular_points=tuple(self._singular_points),
         )

@@ -12,6 +12,7 @@ from ..symbolic.loader import load_model_spec
 from .numerical import check_backends, check_c_library, check_determinant_rate, check_falsification, check_jacobians
 from .precise import HighPrecisionDissipation
 from .result import FAIL, NOT_PROVED, PASS, CheckResult
+from .singular import check_singular_points
 from .symbolic import check_dissipation_certificate, check_hyperelastic_reduction, check_lemmas, check_unimodularity
 
 __all__ = ["verify", "format_report"]
@@ -36,12 +37,13 @@ def verify(model="granular", derivations=None, generated=None, samples=100_000, 
                                        high_precision=HighPrecisionDissipation(spec)))
     results.append(check_determinant_rate(m.numpy, P, seed=seed + 1))
     results.append(check_jacobians(m.numpy, P, seed=seed + 2))
-    results.append(check_backends(m.numpy, m.casadi_functions(), P, seed=seed + 3))
     from ..runtime.compile import CompileError
     try:
         c_library = m.c_library()
     except CompileError as exc:
         c_library = exc
+    results.append(check_singular_points(m.numpy, P, c_library))
+    results.append(check_backends(m.numpy, m.casadi_functions(), P, seed=seed + 3))
     results.append(check_c_library(m.numpy, c_library, P, seed=seed + 4))
     return results
 

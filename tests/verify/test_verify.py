@@ -35,6 +35,12 @@ def test_every_check_passes_for_granular(granular_results):
         assert r.seconds > 0
 
 
+def test_the_singular_point_check_is_listed_and_covers_both_backends(granular_results):
+    r = granular_results["finite at singular points"]
+    assert r.status == PASS and r.data["backends"] == ["numpy", "C"] and "rest" in r.data["points"]
+    assert "finite at singular points" in format_report("granular", list(granular_results.values()))
+
+
 def test_certificate_covers_every_branch_and_uses_the_lemma(granular_results):
     r = granular_results["dissipation certificate"]
     assert len(r.data["branches"]) == 8
