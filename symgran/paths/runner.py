@@ -231,12 +231,14 @@ class _Run:
     # -- steps and repeats -------------------------------------------------------------------------------
     def run(self, node, index, chain, samples_per_s=None):
         if isinstance(node, Repeat):
-            self.repeat(node, index, chain)
+            self.repeat(node, index, chain, samples_per_s)
         else:
             self.step(node, index, chain, samples_per_s)
 
-    def repeat(self, rep, index, chain):
-        per_s = None if rep.samples is None else rep.samples / rep.cycle_duration
+    def repeat(self, rep, index, chain, samples_per_s=None):
+        """``samples_per_s``: the output density of an enclosing repeat, which this one keeps unless it
+        has ``samples`` of its own."""
+        per_s = samples_per_s if rep.samples is None else rep.samples / rep.cycle_duration
         previous = self.state[:8].copy()
         start = self.state.copy()
         for cycle in range(1, rep.count + 1):

@@ -195,3 +195,10 @@ def test_a_python_repeat_is_the_toml_one(model):
     assert np.array_equal(py.x, toml.x) and np.array_equal(py.columns["cycle"], toml.columns["cycle"])
     with pytest.raises(PathSpecError, match="a repeat holds Step or Repeat objects"):
         Path(steps=[Repeat(2, [object()])]).validate()
+
+
+def test_an_inner_repeat_keeps_the_output_density_of_the_outer_one(model):
+    inner = Repeat(4, [Step(0.05, L={"L12": Constant(G0)})])
+    outer = Repeat(3, [Step(0.2, L={"L12": Constant(0.0)}), inner], samples=8)     # 8 per 0.4-s cycle
+    tr = run_path(Path(steps=[outer], initial={"state": "table5_mirrored"}, samples=1000), model=model).trajectory
+    assert len(tr.t) == 1 + 3 * (4 + 4 * 1)           # 0.2 s -> 4 outputs, each 0.05 s -> 1
