@@ -19,6 +19,7 @@ from ..runtime.c_library import CLibrary
 from ..runtime.casadi_calls import call_into
 from ..runtime.model import Model
 from ..runtime.tensors import sym_matrix
+from ..runtime.validate import state_problems
 from .coupling import Coupling
 from .step_ode import build_step, step_dae
 
@@ -84,23 +85,6 @@ class Trajectory:
         return Trajectory(self.t[:n], self.x[:n], self.L[:n], self.J[:n], self.gamma[:n], self.step_index[:n],
                           {k: v[:n] for k, v in self.columns.items()}, self.extra_columns)
 
-    @staticmethod
-    def concatenate(pieces, step_numbers=None):
-        """Pieces of one path in order; each piece after the first starts where the previous ended."""
-        pieces = list(pieces)
-        numbers = step_numbers or [None] * len(pieces)
-        parts = [(p if k == 0 else _tail(p), n) for k, (p, n) in enumerate(zip(pieces, numbers))]
-        extra = tuple(dict.fromkeys(c for p in pieces for c in p.extra_columns))
-
-        def cat(get):
-            return np.concatenate([get(p) for p, _ in parts])
-
-        step_index = np.concatenate([p.step_index if n is None else np.full(len(p.t), n) for p, n in parts])
-        names = set(pieces[0].columns).union(*[p.columns for p in pieces])
-        cols = {c: np.concatenate([p.columns.get(c, np.full(len(p.t), np.nan)) for p, _ in parts]) for c in names}
-        return Trajectory(cat(lambda p: p.t), cat(lambda p: p.x), cat(lambda p: p.L), cat(lambda p: p.J),
-                          cat(lambda p: p.gamma), step_index, cols, extra)
-
     def worst(self):
         """Worst values of the run checks: D >= 0, |det Be - 1|, mass balance phi_s J / J_se, admissibility."""
         mass = self.x[:, 7] * self.J / self.x[:, 0]
@@ -155,45 +139,24 @@ class Trajectory:
 
 
 def state_violation(X, mass0, drift_tol=DRIFT_TOLERANCE):
-    """(row, what) of the first row of full states X ([model states, J, ...]) that is not finite,
-    leaves the admissible set (J_se > 0, phi_s > 0, Be positive definite), or lets |det Be - 1| or
-    the relative drift of the mass balance phi_s J / J_se pass ``drift_tol``; None when all hold.
-    The integrator must hold the invariants: a run past them is no result."""
+    """(row, what) of the first row of full states X ([model states, J, ...]) that is not admissible
+    (``state_problems``, with |det Be - 1| held to ``drift_tol``) or lets the relative drift of the
+    mass balance phi_s J / J_se pass ``drift_tol``; None when all hold.  The integrator must hold
+    the invariants: a run past them is no result."""
     if len(X) == 0:
         return None
-    checks = []
-    finite = np.all(np.isfinite(X), axis=1)
-    checks.append((~finite, lambda k: "the state is not finite"))
-    Xf = np.where(finite[:, None], X, 1.0)
-    J_se, phi, J = Xf[:, 0], Xf[:, 7], Xf[:, 8]
-    checks.append((J_se <= 0, lambda k: f"J_se = {float(X[k, 0])!r} left (0, inf)"))
-    checks.append((phi <= 0, lambda k: f"phi_s = {float(X[k, 7])!r} left (0, phi_J)"))
-    B = sym_matrix(Xf[:, 1:7])
-    det = np.linalg.det(B)
+    why = state_problems(X[:, :8], np.inf, drift_tol)
     with np.errstate(all="ignore"):
-        checks.append((np.linalg.eigvalsh(B)[:, 0] <= 0, lambda k: "Be is not positive definite"))
-        checks.append((np.abs(det - 1) > drift_tol,
-                       lambda k: f"|det Be - 1| = {abs(det[k] - 1):.4g} passed {drift_tol:g}"))
-        drift = np.abs(phi * J / J_se / mass0 - 1)
-        checks.append((drift > drift_tol, lambda k: f"the mass balance phi_s J / J_se drifted by {drift[k]:.4g} "
-                                                    f"(more than {drift_tol:g})"))
-    first = None
-    for bad, what in checks:
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            if first is None or k < first[0]:
-                first = (k, what(k))
-    return first
+        drift = np.abs(X[:, 7] * X[:, 8] / X[:, 0] / mass0 - 1)
+    for k in np.flatnonzero((why == "") & (drift > drift_tol)):
+        why[k] = f"the mass balance phi_s J / J_se drifted by {drift[k]:.4g} (more than {drift_tol:g})"
+    bad = np.flatnonzero(why != "")
+    return None if not bad.size else (int(bad[0]), why[bad[0]])
 
 
 def _csv_field(value):
     text = str(value)
     return '"' + text.replace('"', '""') + '"' if any(ch in text for ch in ',"\r\n') else text
-
-
-def _tail(tr):
-    return Trajectory(tr.t[1:], tr.x[1:], tr.L[1:], tr.J[1:], tr.gamma[1:], tr.step_index[1:],
-                      {k: v[1:] for k, v in tr.columns.items()}, tr.extra_columns)
 
 
 class PathError(RuntimeError):

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..runtime.tensors import SYM_INDEX as _SYM
-from ..runtime.validate import InvalidInputError, check_parameters
+from ..runtime.validate import InvalidInputError, check_parameters, state_problems
 from ..runtime.tensors import sym_components as _components
 from ..runtime.tensors import sym_matrix as _to_matrix
 
@@ -292,20 +292,11 @@ def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_N
 
 
 def _inadmissible(x_n, L, p, names):
-    """Per point: the reason its input cannot be stepped ('' when it can): non-finite x or L,
-    J_se <= 0, phi_s outside (0, phi_J), Be not symmetric positive definite or |det Be - 1| > 1e-8."""
-    why = np.full(x_n.shape[0], "", dtype=object)
+    """Per point: the reason its input cannot be stepped ('' when it can): a non-finite L, or a state
+    that ``state_problems`` (the admissibility rule of every checked call) refuses."""
     phi_J = p[..., names.index("phi_J")] if "phi_J" in names else 1.0
-    finite = np.all(np.isfinite(x_n), axis=1) & np.all(np.isfinite(L), axis=1)
-    why[~finite] = "a non-finite entry in x or L"
-    xs = np.where(finite[:, None], x_n, 1.0)
-    B = _to_matrix(xs[:, 1:7])
-    with np.errstate(all="ignore"):
-        lam = np.linalg.eigvalsh(B)[:, 0]
-        det = np.linalg.det(B)
-    for bad, text in ((xs[:, 0] <= 0, "J_se <= 0"), ((xs[:, 7] <= 0) | (xs[:, 7] >= phi_J), "phi_s outside (0, phi_J)"),
-                      (lam <= 0, "Be not positive definite"), (np.abs(det - 1) > 1e-8, "|det Be - 1| > 1e-8")):
-        why[finite & bad & (why == "")] = text
+    why = state_problems(x_n, phi_J)
+    why[(why == "") & ~np.all(np.isfinite(L), axis=1)] = "a non-finite entry in L"
     return why
 
 

@@ -239,6 +239,11 @@ class _Run:
         """``samples_per_s``: the output density of an enclosing repeat, which this one keeps unless it
         has ``samples`` of its own."""
         per_s = samples_per_s if rep.samples is None else rep.samples / rep.cycle_duration
+        tols = rep.until.get("steady_cycle")
+        unknown = sorted(set(tols) - set(self.model.state_names)) if isinstance(tols, dict) else []
+        if unknown:
+            raise PathSpecError(f"{self.path.where_of(index, chain)('until')}: until.steady_cycle.{unknown[0]}: not "
+                                f"a state of model {self.model.name!r}; its states: {', '.join(self.model.state_names)}")
         previous = self.state[:8].copy()
         start = self.state.copy()
         for cycle in range(1, rep.count + 1):

@@ -348,10 +348,7 @@ class Repeat:
         for key, value in self.until.items():
             if key == "steady_cycle":
                 tols = value if isinstance(value, dict) else {None: value}
-                for name, tol in tols.items():
-                    if name is not None and name not in UNTIL_STATE_COLUMNS:
-                        raise PathSpecError(f"{where('until')}: until.steady_cycle.{name}: not a state; use one of "
-                                            f"{', '.join(UNTIL_STATE_COLUMNS)}")
+                for name, tol in tols.items():    # the names are the model's states: checked when it runs
                     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0:
                         raise PathSpecError(f"{where('until')}: until.steady_cycle is a tolerance > 0 (or a table "
                                             f"of them by state); got {tol!r}")
@@ -371,7 +368,6 @@ class Repeat:
 
 
 ENGINE_NAMES = ("casadi", "implicit")
-UNTIL_STATE_COLUMNS = ("J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s")
 
 
 @dataclass

@@ -95,7 +95,7 @@ def test_failures_are_per_point_and_keep_the_others(model, P):
     r = material_point_update(lib, x, L, 1.0, P)
     assert list(r.converged) == [True, False, False, True]
     assert np.all(np.isnan(r.x[2])) and np.all(np.isfinite(r.x[[0, 3]]))
-    assert ("1 of 4 points have inputs that cannot be stepped; first: index 2, a non-finite entry" in r.message
+    assert ("1 of 4 points have inputs that cannot be stepped; first: index 2, the state is not finite" in r.message
             and "1 more did not converge, first index 1" in r.message)
     np.testing.assert_array_equal(r.x[0], material_point_update(lib, x[0], L[0], 1.0, P).x[0])
     # no tangent asked: NaN tangents, same state

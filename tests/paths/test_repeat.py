@@ -144,7 +144,7 @@ repeat = 2
         parse_path(too_deep, "path.toml")
 
 
-def test_errors_in_a_repeat_name_the_line_the_step_and_the_repeat():
+def test_errors_in_a_repeat_name_the_line_the_step_and_the_repeat(model):
     text = _reversals(3).replace('  label = "back"\n  duration = 0.05\n', '  label = "back"\n  duration = 0.05\n'
                                                                        '  L99 = 1.0\n')
     with pytest.raises(PathSpecError, match=r"p.toml:20: step 2 \(back\) of step 1 \(cycles\): unknown key 'L99'"):
@@ -155,8 +155,8 @@ def test_errors_in_a_repeat_name_the_line_the_step_and_the_repeat():
             parse_path(_reversals(3).replace("repeat = 3", bad), "p.toml")
     with pytest.raises(PathSpecError, match=r"until.steady_cycle is a tolerance > 0"):
         parse_path(_reversals(3, until="until = {steady_cycle = -1.0}"))
-    with pytest.raises(PathSpecError, match=r"until.steady_cycle.p: not a state"):
-        parse_path(_reversals(3, until="until = {steady_cycle = {p = 1.0}}"))
+    with pytest.raises(PathSpecError, match=r"until.steady_cycle.p: not a state of model 'granular'"):
+        run_path(parse_path(_reversals(3, until="until = {steady_cycle = {p = 1.0}}")), model=model)
     with pytest.raises(PathSpecError, match=r"samples per cycle must be at least the number of steps"):
         parse_path(_reversals(3, samples="samples = 1"))
     with pytest.raises(PathSpecError, match=r"needs repeat = <number of cycles> and at least one step"):

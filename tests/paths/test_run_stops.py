@@ -43,10 +43,10 @@ def test_a_tolerance_too_loose_to_hold_the_mass_balance_stops_the_run(model):
 @pytest.mark.parametrize("row, message", [
     ([0.99, 1, 1, 1, 0, 0, 0, 0.6, 1.0], None),
     ([np.nan, 1, 1, 1, 0, 0, 0, 0.6, 1.0], "not finite"),
-    ([-0.1, 1, 1, 1, 0, 0, 0, 0.6, 1.0], "J_se = -0.1 left"),
-    ([0.99, 1, 1, 1, 0, 0, 0, -0.1, 1.0], "phi_s = -0.1 left"),
-    ([0.99, 1, 1, 1, 2, 0, 0, 0.6, 1.0], "not positive definite"),
-    ([0.99, 1.1, 1, 1, 0, 0, 0, 0.6, 1.0], "|det Be - 1| = 0.1 passed"),
+    ([-0.1, 1, 1, 1, 0, 0, 0, 0.6, 1.0], "J_se must be > 0; got -0.1"),
+    ([0.99, 1, 1, 1, 0, 0, 0, -0.1, 1.0], "phi_s must be in (0, phi_J) (phi_J = inf); got -0.1"),
+    ([0.99, 1, 1, 1, 2, 0, 0, 0.6, 1.0], "must be symmetric positive definite; smallest eigenvalue -1.0"),
+    ([0.99, 1.1, 1, 1, 0, 0, 0, 0.6, 1.0], "|det Be_bar - 1| must be <= 1e-08; got 0.1"),
     ([0.99, 1, 1, 1, 0, 0, 0, 0.61, 1.0], "mass balance"),
 ])
 def test_each_invariant_is_checked(row, message):
