@@ -10,6 +10,7 @@ from the energy (18); nothing here is a component equation of Section 5.
 import sympy as sp
 
 from symgran.symbolic import ModelBuilder, guards, tensors as t
+from symgran.symbolic.states import log_gap, uniform
 
 DD_DERIVED = "derived from the energy by (14)"
 DD_PRINTED = "as printed in (30)"
@@ -56,11 +57,32 @@ def declare_parameters(m: ModelBuilder) -> dict:
     return P
 
 
+def declare_states(m: ModelBuilder):
+    """The state [J_se, Be_bar (six components), phi_s] with its admissible domain (4), (9), (3).
+
+    Sampling (symgran verify): eps_v = 1 - J_se log-uniform from 1e-7 to 8 %, a quarter expanded
+    (J_se up to 1.1); phi_s up to phi_J (1 - 1e-9), a fifth within a decade of phi_J; away from
+    kinks (the Jacobian check): compressed by 0.2 % to 3 %, phi_s in (0.3, 0.62).
+    """
+    J_se = m.scalar_state(
+        "J_se", "elastic dilatation of the solid particles (4)", kinematics="volumetric", lower=0.0,
+        reference=1.0, initial=1.0, aliases={"eps_v": "1 - eps_v"},
+        sample=[log_gap(1.0, 1e-7, 0.08, "below", weight=0.75), uniform(1.0, 1.1, weight=0.25)],
+        smooth=[uniform(1 - 3e-2, 1 - 2e-3)])
+    B = m.tensor_state("Be_bar", ("b11", "b22", "b33", "b12", "b13", "b23"), "elastic distortion Be_bar (9)")
+    phi_s = m.scalar_state(
+        "phi_s", "solid volume fraction (3)", kinematics="internal", lower=0.0, upper="phi_J",
+        sample=[log_gap("phi_J", "1e-9*phi_J", "1e-1*phi_J", "below", weight=0.2),
+                uniform("0.05*phi_J", "0.999*phi_J", weight=0.8)],
+        smooth=[uniform(0.3, 0.62)])
+    return J_se, B, phi_s
+
+
 def build(name="granular", distortional_dissipation=DD_DERIVED, doc=None):
     m = ModelBuilder(name, doc or __doc__.strip().splitlines()[0])
     P = declare_parameters(m)
-    J_se, phi_s = m.state("J_se"), m.state("phi_s")
-    B, L = m.Be, m.L
+    J_se, B, phi_s = declare_states(m)
+    L = m.L
     I3 = t.identity()
 
     # -- kinematics (1), (2) ------------------------------------------------
@@ -230,6 +252,28 @@ def build(name="granular", distortional_dissipation=DD_DERIVED, doc=None):
     m.singular_point("Table 5 with compaction", table5, {k: -v for k, v in isotropic.items()},
                      doc="D' = 0 with D.I < 0: I = 0, the Macaulay bracket of compaction active")
     m.singular_point("Table 5 at L = 0", table5, doc="I = 0, phi_c = phi_J (Fig. 3's second phase)")
+
+    # -- initial states a path may name: Table 5 (steady shear at +gamma_dot0) and its mirror ----------
+    m.named_state("table5", table5, doc="Table 5, J_se = 1 - eps_v(0), phi_s = 0.6")
+    m.named_state("table5_mirrored", {**table5, "b12": -b12}, doc="Table 5 with b12 < 0 (steady shear at -gamma_dot0)")
+
+    # -- what symgran verify must sample: the branches of (28), (32) and (7) ----------------------------
+    m.branch("Gamma > 0", "Gamma > 0")
+    m.branch("phi_s > phi_c", "phi_s > phi_c")
+    m.branch("phi_s < phi_c", "phi_s < phi_c")
+    m.branch("compression", "J_se < 1")
+    m.branch("expansion", "J_se > 1")
+    m.branch("Gamma > 0 and phi_s < phi_c, compressed", "Gamma > 0 and phi_s < phi_c and J_se < 1")
+    # margins from every kink: yielding, phi_s away from phi_c, D.I away from 0, kappa above its floor
+    m.smooth_where("g > 0.05 and abs(phi_s - phi_c) > 1e-3 and abs(L11 + L22 + L33) > 1e-3 "
+                   "and kappa > 1.05 * kappa_c")
+
+    # -- a path's CSV and figure --------------------------------------------------------------------
+    m.columns("phi_c", "eps_v", "I", "kappa", "Gamma", "dissipation", "det_B_minus_1")
+    m.plot("stress [Pa]", "T11", "T22", "T33", "T12", "p")
+    m.plot("solid fraction", "phi_s", "phi_c")
+    m.plot("volume ratio", "J", "J_se")
+    m.plot("velocity gradient [1/s]", "L11", "L22", "L33", "L12")
     return m.build()
 
 

@@ -3,11 +3,11 @@
 Signatures (numpy side, batch-first; ``...`` is any batch shape, and each
 argument may also be unbatched):
 
-    rhs(x, L, p)          -> f (..., 8)
-    rate_parts(x, L, p)   -> elastic rate (..., 8), inelastic rate (..., 8); f is their sum
-    inelastic_jac(x, L, p)-> inelastic rate, its d/dx (..., 8, 8) and d/dL (..., 8, 9)
-    rhs_jac(x, L, p)      -> f (..., 8), df/dx (..., 8, 8), df/dL (..., 8, 9)
-    rhs_jac_p(x, L, p)    -> f (..., 8), df/dp (..., 8, n_p): parameter sensitivities (calibration)
+    rhs(x, L, p)          -> f (..., n_x)
+    rate_parts(x, L, p)   -> elastic rate (..., n_x), inelastic rate (..., n_x); f is their sum
+    inelastic_jac(x, L, p)-> inelastic rate, its d/dx (..., n_x, n_x) and d/dL (..., n_x, 9)
+    rhs_jac(x, L, p)      -> f (..., n_x), df/dx (..., n_x, n_x), df/dL (..., n_x, 9)
+    rhs_jac_p(x, L, p)    -> f (..., n_x), df/dp (..., n_x, n_p): parameter sensitivities (calibration)
     stress(x, p)          -> T (..., 6)  [T11 T22 T33 T12 T13 T23]
     stress_jac(x, p)      -> T (..., 6), dT/dx (..., 6, 8)
     stress_jac_p(x, p)    -> T (..., 6), dT/dp (..., 6, n_p)
@@ -16,6 +16,7 @@ argument may also be unbatched):
     energetics(x, L, p)   -> stress power T·D, energy rate ρΣ̇, dissipation D (..., 3)
     energetics_jac(x, L, p) -> energetics, d/dx (..., 3, 8), d/dL (..., 3, 9), d/dp (..., 3, n_p)
     energy(x, p)          -> ρΣ (...,)
+    density(x, p)         -> ρ (...,)
     outputs(x, L, p)      -> diagnostics (..., n_outputs)
     law_<name>(args..., p)-> one constitutive law alone
 """
@@ -49,17 +50,19 @@ class ProgramSet:
     energetics: Program
     energetics_jac: Program
     energy: Program
+    density: Program
     outputs: Program
     laws: dict
 
 
 def build_programs(d: DerivedModel) -> ProgramSet:
     x, L = d.x, d.L
-    rhs = program_from({"f": ((8,), list(d.rhs))})
+    n = len(x)
+    rhs = program_from({"f": ((n,), list(d.rhs))})
     E = d.spec.expand
-    rate_parts = program_from({"elastic": ((8,), [E(e) for e in d.spec.elastic_rate]),
-                               "inelastic": ((8,), [E(e) for e in d.spec.inelastic_rate])})
-    inelastic = program_from({"inelastic": ((8,), [E(e) for e in d.spec.inelastic_rate])})
+    rate_parts = program_from({"elastic": ((n,), [E(e) for e in d.spec.elastic_rate]),
+                               "inelastic": ((n,), [E(e) for e in d.spec.inelastic_rate])})
+    inelastic = program_from({"inelastic": ((n,), [E(e) for e in d.spec.inelastic_rate])})
     inelastic_jac = with_jacobians(inelastic, [("inelastic", x, "jac_x"), ("inelastic", L, "jac_L")])
     rhs_jac = with_jacobians(rhs, [("f", x, "jac_x"), ("f", L, "jac_L")])
     params = [q.symbol for q in d.spec.parameters]
@@ -75,14 +78,15 @@ def build_programs(d: DerivedModel) -> ProgramSet:
     energetics_jac = with_jacobians(energetics, [("energetics", x, "jac_x"), ("energetics", L, "jac_L"),
                                                  ("energetics", params, "jac_p")])
     energy = program_from({"energy": ((), [d.energy])})
+    density = program_from({"density": ((), [E(d.spec.density)])})
     outputs = program_from({"outputs": ((len(d.spec.outputs),), [E(e) for _, e in d.spec.outputs])})
     laws = {law.name: program_from({law.name: ((), [law.expr])}) for law in d.spec.laws}
     return ProgramSet(rhs, rate_parts, inelastic_jac, rhs_jac, rhs_jac_p, stress, stress_jac, stress_jac_p,
-                      stress_rate, stress_rate_jac, energetics, energetics_jac, energy, outputs, laws)
+                      stress_rate, stress_rate_jac, energetics, energetics_jac, energy, density, outputs, laws)
 
 
 def block_rows(spec) -> dict:
     """The names of the entries of each value block above (a Jacobian block adds its ``wrt``)."""
     states = tuple(q.name for q in spec.states)
     return {"f": states, "elastic": states, "inelastic": states, "T": STRESS_NAMES, "Tdot": STRESS_NAMES,
-            "energetics": ENERGETICS_NAMES, "energy": (), "outputs": tuple(q.name for q, _ in spec.outputs)}
+            "energetics": ENERGETICS_NAMES, "energy": (), "density": (), "outputs": tuple(q.name for q, _ in spec.outputs)}

@@ -56,8 +56,25 @@ def _metadata(d: DerivedModel, source_hash) -> str:
         # inputs where the model is singular or at a kink, or at rest (ModelBuilder.singular_point)
         ("SINGULAR_POINTS", tuple({"label": q.label, "x": q.state, "L": q.inputs, "doc": q.doc}
                                   for q in s.singular_points)),
+        # the state's groups, domain, offsets and sampling (symgran.symbolic.states)
+        ("STATE_GROUPS", _group_metadata(s)),
+        ("NAMED_STATES", {k: {"x": v, "doc": doc} for k, (v, doc) in s.named_states.items()}),
+        # regions the falsification of D >= 0 must sample, and where the Jacobian check looks
+        ("BRANCHES", s.branches),
+        ("SMOOTH_WHERE", s.smooth_where),
+        # a path's CSV columns after the states, and its figure's panels
+        ("COLUMNS", s.columns),
+        ("PLOTS", s.plots),
     ]
     return "\n".join(f"{k} = {v!r}" for k, v in items) + "\n"
+
+
+def _group_metadata(s):
+    out, index = [], 0
+    for g in s.groups:
+        out.append(g.metadata(index))
+        index += len(g.names)
+    return tuple(out)
 
 
 # ---------------------------------------------------------------- numpy
@@ -130,26 +147,27 @@ def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str
     parts = [head, f'"""Numpy functions of model {d.spec.name!r} (batch-first; see symgran.codegen.programs)."""\n',
              _NUMPY_PRELUDE, "\n", _metadata(d, source_hash), _c_signatures(d, progs)]
     funcs = [
-        ("rhs", "Right-hand side f(x, L, p) of (6), (9), (28): shape (..., 8).", ("x", "L", "p"), progs.rhs),
-        ("rate_parts", "Elastic rate (Gamma = 0, phi_s fixed) and inelastic rate, each (..., 8).",
+        ("rhs", "Right-hand side f(x, L, p) of (6), (9), (28): shape (..., n_x).", ("x", "L", "p"), progs.rhs),
+        ("rate_parts", "Elastic rate (Gamma = 0, phi_s fixed) and inelastic rate, each (..., n_x).",
          ("x", "L", "p"), progs.rate_parts),
-        ("inelastic_jac", "Inelastic rate, its d/dx (..., 8, 8) and d/dL (..., 8, 9) (for the implicit corrector).",
+        ("inelastic_jac", "Inelastic rate, its d/dx (..., n_x, n_x) and d/dL (..., n_x, 9) (for the implicit corrector).",
          ("x", "L", "p"), progs.inelastic_jac),
-        ("rhs_jac", "f, df/dx (..., 8, 8), df/dL (..., 8, 9); L row-major.", ("x", "L", "p"), progs.rhs_jac),
-        ("rhs_jac_p", "f and df/dp (..., 8, n_p): the parameter sensitivities, in PARAMETER_NAMES order.",
+        ("rhs_jac", "f, df/dx (..., n_x, n_x), df/dL (..., n_x, 9); L row-major.", ("x", "L", "p"), progs.rhs_jac),
+        ("rhs_jac_p", "f and df/dp (..., n_x, n_p): the parameter sensitivities, in PARAMETER_NAMES order.",
          ("x", "L", "p"), progs.rhs_jac_p),
         ("stress", "Cauchy stress [T11 T22 T33 T12 T13 T23] (13), derived from the energy: (..., 6).",
          ("x", "p"), progs.stress),
-        ("stress_jac", "Stress and dT/dx (..., 6, 8).", ("x", "p"), progs.stress_jac),
+        ("stress_jac", "Stress and dT/dx (..., 6, n_x).", ("x", "p"), progs.stress_jac),
         ("stress_jac_p", "Stress and dT/dp (..., 6, n_p), in PARAMETER_NAMES order.", ("x", "p"), progs.stress_jac_p),
         ("stress_rate", "The stress rate (dT/dx) f(x, L, p) at fixed p: (..., 6).", ("x", "L", "p"), progs.stress_rate),
-        ("stress_rate_jac", "Stress rate and its d/dx (..., 6, 8), d/dL (..., 6, 9), d/dp (..., 6, n_p).",
+        ("stress_rate_jac", "Stress rate and its d/dx (..., 6, n_x), d/dL (..., 6, 9), d/dp (..., 6, n_p).",
          ("x", "L", "p"), progs.stress_rate_jac),
         ("energetics", "[T.D, rho dSigma/dt, D = T.D - rho dSigma/dt (11)]: (..., 3).", ("x", "L", "p"),
          progs.energetics),
-        ("energetics_jac", "Energetics and its d/dx (..., 3, 8), d/dL (..., 3, 9), d/dp (..., 3, n_p).",
+        ("energetics_jac", "Energetics and its d/dx (..., 3, n_x), d/dL (..., 3, 9), d/dp (..., 3, n_p).",
          ("x", "L", "p"), progs.energetics_jac),
         ("energy", "Strain energy per unit current volume rho*Sigma (18): (...).", ("x", "p"), progs.energy),
+        ("density", "Mass density rho (4): (...); rho J is constant on every path.", ("x", "p"), progs.density),
         ("outputs", "Diagnostics in OUTPUT_NAMES order: (..., n_outputs).", ("x", "L", "p"), progs.outputs),
     ]
     for name, doc, args, prog in funcs:
@@ -212,7 +230,7 @@ def _casadi_expr_function(name, args, prog: Program, spec_names):
 def render_casadi(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str) -> str:
     names = _names(d)
     n_out = len(d.spec.outputs)
-    parts = [head, f'"""CasADi functions of model {d.spec.name!r}.\n\nColumn vectors: x (8, 1), L (9, 1) '
+    parts = [head, f'"""CasADi functions of model {d.spec.name!r}.\n\nColumn vectors: x (n_x, 1), L (9, 1) '
              'row-major, p (n_p, 1).  Batches are columns after ``Function.map(N)``: shape (n, N), the\n'
              'transpose of the numpy side.  Jacobians are CasADi AD of the printed rhs and stress, an\n'
              'independent route from the SymPy forward-mode Jacobians of the numpy module.\n"""\n',
@@ -221,14 +239,16 @@ def render_casadi(d: DerivedModel, progs: ProgramSet, head: str, source_hash: st
                              ("rate_parts_expr", ("x", "L", "p"), progs.rate_parts), ("stress_expr", ("x", "p"), progs.stress),
                              ("energetics_expr", ("x", "L", "p"), progs.energetics),
                              ("energy_expr", ("x", "p"), progs.energy),
+                             ("density_expr", ("x", "p"), progs.density),
                              ("outputs_expr", ("x", "L", "p"), progs.outputs)):
         parts.append("\n\n" + _casadi_expr_function(name, args, prog, names))
     n_p = len(d.spec.parameters)
+    n_x = len(d.spec.states)
     parts.append(f'''
 
 def build_functions(sym=ca.SX):
     """Named casadi.Functions of this model (a fresh dict each call: no module state)."""
-    x = sym.sym("x", 8)
+    x = sym.sym("x", {n_x})
     L = sym.sym("L", 9)
     p = sym.sym("p", {n_p})
     f = rhs_expr(x, L, p)
@@ -252,6 +272,7 @@ def build_functions(sym=ca.SX):
         "energy_rate": ca.Function("energy_rate", [x, L, p], [e[1]], io, ["energy_rate"]),
         "dissipation": ca.Function("dissipation", [x, L, p], [e[2]], io, ["dissipation"]),
         "energy": ca.Function("energy", [x, p], [energy_expr(x, p)], ["x", "p"], ["energy"]),
+        "density": ca.Function("density", [x, p], [density_expr(x, p)], ["x", "p"], ["density"]),
         "outputs": ca.Function("outputs", [x, L, p], [out], io, ["outputs"]),  # {n_out} rows
     }}
 ''')
@@ -261,19 +282,20 @@ def build_functions(sym=ca.SX):
 # ---------------------------------------------------------------- C
 #: The programs the C module exports, in order: name, arguments, doc.
 C_FUNCTIONS = (
-    ("rhs", ("x", "L", "p"), "f (8) of (6), (9), (28)"),
-    ("rate_parts", ("x", "L", "p"), "elastic rate (8), inelastic rate (8)"),
-    ("inelastic_jac", ("x", "L", "p"), "inelastic rate (8), d/dx (8x8), d/dL (8x9)"),
-    ("rhs_jac", ("x", "L", "p"), "f (8), df/dx (8x8), df/dL (8x9)"),
-    ("rhs_jac_p", ("x", "L", "p"), "f (8), df/dp (8 x n_p)"),
+    ("rhs", ("x", "L", "p"), "f (n_x) of (6), (9), (28)"),
+    ("rate_parts", ("x", "L", "p"), "elastic rate (n_x), inelastic rate (n_x)"),
+    ("inelastic_jac", ("x", "L", "p"), "inelastic rate (n_x), d/dx (n_x x n_x), d/dL (n_x x 9)"),
+    ("rhs_jac", ("x", "L", "p"), "f (n_x), df/dx (n_x x n_x), df/dL (n_x x 9)"),
+    ("rhs_jac_p", ("x", "L", "p"), "f (n_x), df/dp (n_x x n_p)"),
     ("stress", ("x", "p"), "T (6) [T11 T22 T33 T12 T13 T23] (13)"),
-    ("stress_jac", ("x", "p"), "T (6), dT/dx (6x8)"),
+    ("stress_jac", ("x", "p"), "T (6), dT/dx (6 x n_x)"),
     ("stress_jac_p", ("x", "p"), "T (6), dT/dp (6 x n_p)"),
     ("stress_rate", ("x", "L", "p"), "(dT/dx) f (6)"),
-    ("stress_rate_jac", ("x", "L", "p"), "(dT/dx) f (6), d/dx (6x8), d/dL (6x9), d/dp (6 x n_p)"),
+    ("stress_rate_jac", ("x", "L", "p"), "(dT/dx) f (6), d/dx (6 x n_x), d/dL (6x9), d/dp (6 x n_p)"),
     ("energetics", ("x", "L", "p"), "[T.D, rho dSigma/dt, D (11)] (3)"),
-    ("energetics_jac", ("x", "L", "p"), "energetics (3), d/dx (3x8), d/dL (3x9), d/dp (3 x n_p)"),
+    ("energetics_jac", ("x", "L", "p"), "energetics (3), d/dx (3 x n_x), d/dL (3x9), d/dp (3 x n_p)"),
     ("energy", ("x", "p"), "rho*Sigma (18) (1)"),
+    ("density", ("x", "p"), "rho (4) (1)"),
     ("outputs", ("x", "L", "p"), "diagnostics in OUTPUT_NAMES order"),
 )
 
@@ -281,9 +303,9 @@ _C_PRELUDE = '''
 #include <math.h>
 
 /*
- * Batch-first: point i reads x + 8 i, L + 9 i, p + p_stride i (p_stride = 0:
+ * Batch-first: point i reads x + n_x i, L + 9 i, p + p_stride i (p_stride = 0:
  * one parameter vector for all points) and writes each output block at
- * out + size i, row-major within the point (jac_x[8 i + r][c] = d f_r / d x_c).
+ * out + size i, row-major within the point (jac_x[n_x i + r][c] = d f_r / d x_c).
  * Guards select a branch with ?:, so an unselected branch is never evaluated.
  * Compile with -O2 or -O3, never -ffast-math (it breaks IEEE inf/NaN).
  */

@@ -266,5 +266,8 @@ class CLibrary:
     def energy(self, x, p, out=None):
         return self._call("energy", x, p, out=out)
 
+    def density(self, x, p, out=None):
+        return self._call("density", x, p, out=out)
+
     def outputs(self, x, L, p, out=None):
         return self._call("outputs", x, L, p, out=out)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .layout import StateLayout
 from .validate import InvalidInputError, as_batch, check_finite, check_parameters, check_state
 
 __all__ = ["Model", "load_generated_module"]
@@ -39,10 +40,10 @@ def load_generated_module(name: str, backend: str, directory=None):
 class Model:
     """Checked access to one generated model.
 
-    >>> m = Model("granular"); p = m.parameters(G_s=2e4); f = m.rhs(x, L, p)
+    >>> m = Model("granular"); p = m.parameters(G_s=2e4); f = m.rhs(x, L, p)   # a model by name
     """
 
-    def __init__(self, name: str = "granular", directory=None, det_tol: float = 1e-8):
+    def __init__(self, name: str, directory=None, det_tol: float = 1e-8):
         self.name = name
         self.directory = directory
         self.det_tol = det_tol
@@ -62,6 +63,8 @@ class Model:
         self.defaults = dict(zip(n.PARAMETER_NAMES, n.PARAMETER_DEFAULTS))
         self.output_names = n.OUTPUT_NAMES
         self.stress_names = n.STRESS_NAMES
+        self.layout = StateLayout(n)
+        self.n_x = self.layout.n
 
     def __reduce__(self):
         """Pickled by name and folder, so that a Model travels to worker processes (multiprocessing,
@@ -85,10 +88,8 @@ class Model:
         return self.parameters() if p is None else self.check_parameters(p)
 
     def check_state(self, x, p=None):
-        x = as_batch(x, 8, "state x")
-        p = self._p(p)
-        phi_J = p[..., self.parameter_names.index("phi_J")] if "phi_J" in self.parameter_names else 1.0
-        return check_state(x, phi_J, self.det_tol)
+        x = as_batch(x, self.n_x, "state x")
+        return check_state(self.layout, x, self._p(p), self.det_tol)
 
     # -- checked numpy calls -----------------------------------------------------
     def _xLp(self, x, L, p):
@@ -116,7 +117,7 @@ class Model:
         return self._checked_blocks("rhs_jac", ("rhs", "df/dx", "df/dL"), x, L, p)
 
     def rhs_jac_p(self, x, L, p=None):
-        """f and df/dp (..., 8, n_p), the sensitivities to the parameters in ``parameter_names`` order."""
+        """f and df/dp (..., n_x, n_p), the sensitivities to the parameters in ``parameter_names`` order."""
         return self._checked_blocks("rhs_jac_p", ("rhs", "df/dp"), x, L, p)
 
     def stress(self, x, p=None):
@@ -127,6 +128,11 @@ class Model:
     def energetics(self, x, L, p=None):
         x, L, p = self._xLp(x, L, p)
         return check_finite("energetics", self.numpy.energetics(x, L, p), x)
+
+    def density(self, x, p=None):
+        p = self._p(p)
+        x = self.check_state(x, p)
+        return check_finite("density", self.numpy.density(x, p), x)
 
     def outputs(self, x, L, p=None) -> dict:
         x, L, p = self._xLp(x, L, p)
@@ -149,7 +155,7 @@ class Model:
         if self._casadi_graphs is None:
             import casadi as ca
             module = load_generated_module(self.name, "casadi", self.directory)
-            x, L, p = ca.SX.sym("x", 8), ca.SX.sym("L", 9), ca.SX.sym("p", len(self.parameter_names))
+            x, L, p = ca.SX.sym("x", self.n_x), ca.SX.sym("L", 9), ca.SX.sym("p", len(self.parameter_names))
             f, T = module.rhs_expr(x, L, p), module.stress_expr(x, p)
             self._casadi_graphs = _Graphs(ca.Function("rhs", [x, L, p], [f]), ca.Function("stress", [x, p], [T]),
                                           ca.Function("stress_rate", [x, L, p], [ca.mtimes(ca.jacobian(T, x), f)]),

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .tensors import sym_matrix
 
 __all__ = ["InvalidInputError", "check_parameters", "check_state", "state_problems", "as_batch", "check_finite"]
 
@@ -60,39 +59,17 @@ def as_batch(a, width, name):
     return a
 
 
-def state_problems(x, phi_J=1.0, det_tol=1e-8):
-    """Per point of x (N, >= 8): why it is not an admissible state ('' where it is): not finite,
-    J_se <= 0, phi_s outside (0, phi_J), Be_bar not symmetric positive definite, |det Be_bar - 1| >
-    det_tol.  Never raises: the one admissibility rule that ``check_state``, the material-point
-    update and the run checks of a path all apply."""
-    x2 = np.atleast_2d(np.asarray(x, dtype=float))[:, :8]
-    n = x2.shape[0]
-    why = np.full(n, "", dtype=object)
-    finite = np.all(np.isfinite(x2), axis=1)
-    why[~finite] = "the state is not finite"
-    xs = np.where(finite[:, None], x2, 1.0)
-    J, phi = xs[:, 0], xs[:, 7]
-    phi_J = np.broadcast_to(np.asarray(phi_J, dtype=float), J.shape)
-    B = sym_matrix(xs[:, 1:7])
-    with np.errstate(all="ignore"):
-        lam_min = np.linalg.eigvalsh(B)[:, 0]
-        det = np.linalg.det(B)
-    checks = ((J <= 0, lambda k: f"J_se must be > 0; got {float(J[k])!r}"),
-              ((phi <= 0) | (phi >= phi_J),
-               lambda k: f"phi_s must be in (0, phi_J) (phi_J = {float(phi_J[k])!r}); got {float(phi[k])!r}"),
-              (lam_min <= 0, lambda k: f"Be_bar must be symmetric positive definite; smallest eigenvalue "
-                                       f"{float(lam_min[k])!r}"),
-              (np.abs(det - 1) > det_tol,
-               lambda k: f"|det Be_bar - 1| must be <= {det_tol!r}; got {float(abs(det[k] - 1))!r}"))
-    for bad, text in checks:
-        for k in np.flatnonzero(bad & (why == "")):
-            why[k] = text(k)
-    return why
+def state_problems(layout, x, p=None, det_tol=1e-8):
+    """Per point of x (N, >= n_x): why it is not an admissible state ('' where it is), by the
+    domain the model's metadata declares (``runtime.layout.StateLayout.problems``).  Never raises:
+    the one admissibility rule that ``check_state``, the material-point update and the run checks
+    of a path all apply."""
+    return layout.problems(x, p, det_tol)
 
 
-def check_state(x, phi_J=1.0, det_tol=1e-8):
+def check_state(layout, x, p=None, det_tol=1e-8):
     """Admissible states (``state_problems``), or InvalidInputError naming the first that is not."""
-    why = state_problems(x, phi_J, det_tol)
+    why = state_problems(layout, x, p, det_tol)
     bad = np.flatnonzero(why != "")
     if bad.size:
         k = int(bad[0])

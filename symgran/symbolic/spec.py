@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from . import guards, tensors as t
+from .states import SCALAR_KINEMATICS, ScalarState, TensorState
 
 __all__ = ["Parameter", "Quantity", "Law", "Definition", "Certificate", "SingularPoint", "ModelSpec", "ModelBuilder",
            "SpecError"]
@@ -147,6 +148,12 @@ class ModelSpec:
     certificate: Certificate | None = None
     distortional_rate: tuple[sp.Expr, ...] = field(default=())
     singular_points: tuple[SingularPoint, ...] = field(default=())
+    groups: tuple = field(default=())               # ScalarState / TensorState, in state order
+    branches: tuple = field(default=())             # (label, condition) the falsification must sample
+    smooth_where: str = ""                          # condition for the Jacobian check's points
+    columns: tuple = field(default=())              # outputs (and energetics) a path CSV writes
+    plots: tuple = field(default=())                # (ylabel, column names) panels
+    named_states: dict = field(default_factory=dict)
 
     def expand(self, expr):
         """Substitute every opaque definition (latest first), giving plain expressions."""
@@ -169,16 +176,15 @@ class ModelSpec:
         return [q.symbol for q in self.parameters]
 
 
-_STATE_NAMES = ("J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s")
 _INPUT_NAMES = tuple(f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 
 
 class ModelBuilder:
     """Collects one model's pieces in the order a derivation states them.
 
-    The state vector is the normative ``[J_se, b11, b22, b33, b12, b13, b23,
-    phi_s]`` and the input is L row-major; both are fixed here so every model
-    shares the runtime conventions.
+    The state is what the derivation declares, group by group
+    (:meth:`scalar_state`, :meth:`tensor_state`), in that order; the input is
+    the velocity gradient L, row-major, for every model.
     """
 
     def __init__(self, name: str, doc: str = ""):
@@ -186,16 +192,7 @@ class ModelBuilder:
             raise SpecError(f"model name {name!r} must be a Python identifier")
         self.name = name
         self.doc = doc
-        units = {"J_se": "1", "phi_s": "1"}
-        docs = {
-            "J_se": "elastic dilatation of the solid particles (4)",
-            "phi_s": "solid volume fraction (3)",
-        }
-        self.states = tuple(
-            Quantity(n, sp.Symbol(n, positive=True) if n in ("J_se", "phi_s") else sp.Symbol(n, real=True),
-                     units.get(n, "1"), docs.get(n, f"component {n[1:]} of the elastic distortion Be_bar (9)"))
-            for n in _STATE_NAMES
-        )
+        self._groups: list = []
         self.inputs = tuple(
             Quantity(n, sp.Symbol(n, real=True), "1/s", f"velocity gradient dv{n[1]}/dx{n[2]}")
             for n in _INPUT_NAMES
@@ -213,18 +210,75 @@ class ModelBuilder:
         self._certificate = None
         self._distortional: dict[str, sp.Expr] = {}
         self._singular_points: list[SingularPoint] = []
+        self._branches: list[tuple[str, str]] = []
+        self._smooth_where = ""
+        self._columns = None
+        self._plots: list[tuple[str, tuple]] = []
+        self._named_states: dict[str, tuple] = {}
 
-    # -- symbols ---------------------------------------------------------
+    # -- state ------------------------------------------------------------
+    @property
+    def states(self) -> tuple:
+        out = []
+        for g in self._groups:
+            if isinstance(g, ScalarState):
+                out.append(Quantity(g.name, g.symbol, g.unit, g.doc))
+            else:
+                out += [Quantity(n, s, g.unit, f"component {n} of {g.name} ({g.doc})")
+                        for n, s in zip(g.components, g.symbols)]
+        return tuple(out)
+
+    def _new_names(self, names):
+        taken = {q.name for q in self.states} | {p.name for p in self._parameters} | set(_INPUT_NAMES)
+        for n in names:
+            if not (isinstance(n, str) and n.isidentifier()):
+                raise SpecError(f"state name {n!r} must be a Python identifier")
+            if n in taken or names.count(n) > 1:
+                raise SpecError(f"state name {n!r} is already used (states, parameters and L11 ... L33 must differ)")
+
+    def scalar_state(self, name, doc="", unit="1", *, kinematics, lower=None, upper=None, lower_open=True,
+                     upper_open=True, reference=0.0, initial=None, sample=(), smooth=(), aliases=None) -> sp.Symbol:
+        """Declare one scalar state (see :mod:`symgran.symbolic.states`); returns its symbol.
+
+        ``kinematics``: "volumetric" (elastic rate x tr L) or "internal" (elastic rate 0), checked
+        against the elastic rates at :meth:`build`.  ``lower``/``upper``: the admissible interval,
+        numbers or expressions of parameters; ``sample``: the pieces ``symgran verify`` draws from
+        (required); ``smooth``: pieces away from kinks for the Jacobian check (default ``sample``);
+        ``aliases``: ``{"eps_v": "1 - eps_v"}`` lets an initial table give the state through another
+        quantity.
+        """
+        self._new_names([name])
+        if kinematics not in SCALAR_KINEMATICS:
+            raise SpecError(f"state {name!r}: kinematics must be one of {SCALAR_KINEMATICS}, not {kinematics!r}")
+        if not sample:
+            raise SpecError(f"state {name!r}: needs sample=[...] (uniform, log_gap): the domain symgran verify samples")
+        numeric_lower = isinstance(lower, (int, float))
+        positive = numeric_lower and (lower > 0 or (lower == 0 and lower_open))
+        sym = sp.Symbol(name, positive=True) if positive else sp.Symbol(name, real=True)
+        self._groups.append(ScalarState(name, sym, unit, doc, kinematics, lower, upper, lower_open, upper_open,
+                                        float(reference), None if initial is None else float(initial),
+                                        tuple(sample), tuple(smooth), tuple((aliases or {}).items())))
+        return sym
+
+    def tensor_state(self, name, components, doc="", unit="1", spread=(1e-4, 1.0), smooth_spread=0.01) -> sp.Matrix:
+        """Declare a unimodular symmetric positive-definite tensor state (as B̄e of (9)), stored as the
+        six ``components`` in the order 11 22 33 12 13 23; returns it as a symmetric matrix."""
+        components = tuple(components)
+        if len(components) != 6:
+            raise SpecError(f"tensor state {name!r}: needs six component names (11 22 33 12 13 23)")
+        if any(isinstance(g, TensorState) for g in self._groups):
+            raise SpecError(f"tensor state {name!r}: a model has at most one unimodular tensor state")
+        self._new_names(list(components))
+        syms = tuple(sp.Symbol(n, real=True) for n in components)
+        g = TensorState(name, components, syms, unit, doc, tuple(spread), float(smooth_spread))
+        self._groups.append(g)
+        return g.matrix()
+
     def state(self, name: str) -> sp.Symbol:
         for q in self.states:
             if q.name == name:
                 return q.symbol
-        raise SpecError(f"no state named {name!r}; states are {_STATE_NAMES}")
-
-    @property
-    def Be(self) -> sp.Matrix:
-        """The elastic distortion B̄e as a symmetric matrix of state symbols."""
-        return t.symmetric_from_components([self.state(n) for n in _STATE_NAMES[1:7]])
+        raise SpecError(f"no state named {name!r}; states are {tuple(q.name for q in self.states)}")
 
     @property
     def L(self) -> sp.Matrix:
@@ -264,6 +318,38 @@ class ModelBuilder:
             raise SpecError(f"singular point {label!r}: every value must be a finite number")
         self._singular_points.append(SingularPoint(label, tuple(float(state[n]) for n in names),
                                                    tuple(float((L or {}).get(n, 0.0)) for n in _INPUT_NAMES), doc))
+
+    def branch(self, label: str, condition: str):
+        """A region the falsification of D >= 0 must sample (``symgran verify`` fails when none
+        falls in it): ``condition`` over state, input, output and parameter names, e.g.
+        ``"Gamma > 0 and phi_s < phi_c"`` (read by ``symgran.runtime.conditions``)."""
+        if not label or any(b[0] == label for b in self._branches):
+            raise SpecError(f"branch {label!r}: the label must be new and not empty")
+        self._branches.append((label, str(condition)))
+
+    def smooth_where(self, condition: str):
+        """Where the model is smooth, with margins from every kink: the Jacobian check of
+        ``symgran verify`` compares with finite differences only at sampled points where
+        ``condition`` holds (same names as :meth:`branch`)."""
+        self._smooth_where = str(condition)
+
+    def columns(self, *names):
+        """The outputs (and energetics: ``dissipation``) a path's CSV writes after the states, in
+        order; default: every output, then ``dissipation``."""
+        self._columns = tuple(names)
+
+    def plot(self, ylabel: str, *names):
+        """A panel of a path's figure: these columns against time (default: one panel per state)."""
+        self._plots.append((ylabel, tuple(names)))
+
+    def named_state(self, name: str, values: dict, doc: str = ""):
+        """A state an initial table may name (``state = "name"``): every component by name."""
+        if not name.isidentifier() or name in self._named_states:
+            raise SpecError(f"named state {name!r}: must be a new identifier")
+        names = [q.name for q in self.states]
+        if sorted(values) != sorted(names):
+            raise SpecError(f"named state {name!r}: give exactly the states {', '.join(names)}")
+        self._named_states[name] = (tuple(float(values[n]) for n in names), doc)
 
     def define(self, name, expr, sign="real", doc=""):
         """An opaque named quantity; ``sign`` in {"real", "nonnegative", "positive"}.
@@ -330,7 +416,7 @@ class ModelBuilder:
     def energy_rate_along(self, rates: dict):
         """ρ ∂Σ/∂x · ẋ for the given partial rates (missing states: zero rate)."""
         self._require("density")
-        grad = dict(zip(_STATE_NAMES, self.gradient_of_energy()))
+        grad = dict(zip((q.name for q in self.states), self.gradient_of_energy()))
         for n in rates:
             self.state(n)
         return self._density * sum(grad[n] * sp.sympify(r) for n, r in rates.items())
@@ -375,22 +461,27 @@ class ModelBuilder:
 
     # -- freeze ------------------------------------------------------------
     def build(self) -> ModelSpec:
+        if not self._groups:
+            raise SpecError("missing piece: states (declare them with scalar_state and tensor_state)")
         for what in ("density", "energy", "elastic"):
             self._require(what)
+        names = [q.name for q in self.states]
         T = self.stress()
         skew = self._stress_cache[1] if self._stress_override is None else sp.zeros(3, 3)
         allowed = {q.symbol for q in self.states} | {q.symbol for q in self.inputs} | {
             p.symbol for p in self._parameters} | {d.symbol for d in self._definitions}
-        elastic = tuple(self._elastic.get(n, sp.Integer(0)) for n in _STATE_NAMES)
-        inelastic = tuple(self._inelastic.get(n, sp.Integer(0)) for n in _STATE_NAMES)
+        elastic = tuple(self._elastic.get(n, sp.Integer(0)) for n in names)
+        inelastic = tuple(self._inelastic.get(n, sp.Integer(0)) for n in names)
         for label, exprs in (("density", [self._density]), ("energy", [self._energy]),
                              ("elastic rate", elastic), ("inelastic rate", inelastic),
                              ("stress", list(T))):
             for e in exprs:
                 stray = sp.sympify(e).free_symbols - allowed
                 if stray:
-                    names = ", ".join(sorted(str(s) for s in stray))
-                    raise SpecError(f"{label} uses undeclared symbols: {names}")
+                    names_ = ", ".join(sorted(str(s) for s in stray))
+                    raise SpecError(f"{label} uses undeclared symbols: {names_}")
+        self._check_kinematics(dict(zip(names, elastic)))
+        self._check_texts()
         return ModelSpec(
             name=self.name, doc=self.doc, states=self.states, inputs=self.inputs,
             parameters=tuple(self._parameters), density=self._density, energy=self._energy,
@@ -398,6 +489,59 @@ class ModelBuilder:
             outputs=tuple(self._outputs), laws=tuple(self._laws),
             stress_is_derived=self._stress_override is None,
             definitions=tuple(self._definitions), certificate=self._certificate,
-            distortional_rate=tuple(self._distortional.get(n, sp.Integer(0)) for n in _STATE_NAMES),
+            distortional_rate=tuple(self._distortional.get(n, sp.Integer(0)) for n in names),
             singular_points=tuple(self._singular_points),
+            groups=tuple(self._groups), branches=tuple(self._branches), smooth_where=self._smooth_where,
+            columns=self._columns if self._columns is not None else tuple(q.name for q, _ in self._outputs)
+            + ("dissipation",),
+            plots=tuple(self._plots), named_states=dict(self._named_states),
         )
+
+    def _check_kinematics(self, elastic):
+        """Each group's elastic rate is the one its kinematics names (the material-point update's
+        exact elastic predictor relies on it)."""
+        trL = sum(self.L[i, i] for i in range(3))
+        for g in self._groups:
+            if isinstance(g, ScalarState):
+                expected = g.symbol * trL if g.kinematics == "volumetric" else sp.Integer(0)
+                pairs = [(g.name, elastic[g.name], expected)]
+            else:
+                B, Lp = g.matrix(), t.dev(self.L)
+                rate = t.symmetric_components(t.matmul(Lp, B) + t.matmul(B, Lp.T))
+                pairs = [(n, elastic[n], r) for n, r in zip(g.components, rate)]
+            for n, given, expected in pairs:
+                if sp.expand(sp.sympify(given) - expected) != 0:
+                    raise SpecError(f"elastic rate of {n!r} is {given}, but its group's kinematics "
+                                    f"({getattr(g, 'kinematics', 'distortion')}) gives {sp.expand(expected)}")
+
+    def _check_texts(self):
+        """Every condition and parameter expression names only known quantities."""
+        from ..runtime.conditions import ConditionError, names_in
+        known = ({q.name for q in self.states} | set(_INPUT_NAMES) | {q.name for q, _ in self._outputs}
+                 | {p.name for p in self._parameters})
+        params = {p.name for p in self._parameters}
+        texts = [(f"branch {label!r}", c, known) for label, c in self._branches]
+        if self._smooth_where:
+            texts.append(("smooth_where", self._smooth_where, known))
+        for g in self._groups:
+            if isinstance(g, ScalarState):
+                values = [g.lower, g.upper] + [v for piece in g.sample + g.smooth for v in piece[1:4]]
+                texts += [(f"state {g.name!r} bound or sample", v, params) for v in values if isinstance(v, str)]
+                texts += [(f"state {g.name!r} alias {a!r}", e, {a}) for a, e in g.aliases]
+        for where, text, allowed in texts:
+            try:
+                unknown = sorted(names_in(text) - allowed)
+            except ConditionError as exc:
+                raise SpecError(f"{where}: {exc}") from exc
+            if unknown:
+                raise SpecError(f"{where}: {text!r} uses unknown names {', '.join(unknown)}")
+        outputs_known = {q.name for q, _ in self._outputs} | {"stress_power", "energy_rate", "dissipation"}
+        for n in self._columns or ():
+            if n not in outputs_known:
+                raise SpecError(f"columns: {n!r} is neither an output nor stress_power/energy_rate/dissipation")
+        columns_known = outputs_known | {q.name for q in self.states} | set(_INPUT_NAMES) | {
+            "T11", "T22", "T33", "T12", "T13", "T23", "p", "J", "gamma"}
+        for ylabel, names in self._plots:
+            unknown = [n for n in names if n not in columns_known]
+            if unknown:
+                raise SpecError(f"plot {ylabel!r}: unknown columns {', '.join(unknown)}")
