@@ -41,7 +41,9 @@ class StateLayout:
 
     def value(self, text, p):
         """A number, or an expression of parameters, at parameters p (broadcasts over a batch of p)."""
-        return None if text is None else evaluate(text, self._parameters(p))
+        if text is None or isinstance(text, (int, float)):
+            return text
+        return evaluate(text, self._parameters(p))
 
     # -- offsets ------------------------------------------------------------------
     def reference(self) -> np.ndarray:

@@ -201,6 +201,7 @@ class ModelBuilder:
         self._density = None
         self._energy = None
         self._elastic: dict[str, sp.Expr] = {}
+        self._elastic_given = False
         self._inelastic: dict[str, sp.Expr] = {}
         self._stress_override = None
         self._outputs: list[tuple[Quantity, sp.Expr]] = []
@@ -389,6 +390,7 @@ class ModelBuilder:
         They must be linear in L; the hyperelastic stress is derived from them.
         """
         self._set_rates(self._elastic, rates, "elastic")
+        self._elastic_given = True
         self._stress_cache = None
 
     def set_inelastic_rates(self, **rates):
@@ -406,7 +408,7 @@ class ModelBuilder:
             raise SpecError("missing piece: density (call set_density, eq. (4))")
         if what == "energy" and self._energy is None:
             raise SpecError("missing piece: energy (call set_energy, eq. (12))")
-        if what == "elastic" and not self._elastic:
+        if what == "elastic" and not self._elastic_given:
             raise SpecError("missing piece: elastic rates (call set_elastic_rates)")
 
     def gradient_of_energy(self):

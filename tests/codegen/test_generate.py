@@ -89,9 +89,10 @@ BROKEN_SYNTAX = "def model(:\n    pass\n"
 MISSING_MODEL = "import sympy\n"
 MISSING_ENERGY = textwrap.dedent("""
     from symgran.symbolic import ModelBuilder
+    from symgran.symbolic.states import uniform
     def model():
         m = ModelBuilder("bad")
-        m.set_density(m.state("phi_s"))
+        m.set_density(m.scalar_state("J", kinematics="volumetric", lower=0.0, sample=[uniform(0.9, 1.1)]))
         return m.build()
 """)
 
@@ -118,6 +119,7 @@ ALPHA2_VARIANT = textwrap.dedent('''
     """Granular with an alpha2 term: Sigma += G2/(2 rho_sz) (alpha2 - 3)."""
     import sympy as sp
     from symgran.symbolic import ModelBuilder, guards, tensors as t
+    from symgran.symbolic.states import uniform
 
     def model():
         m = ModelBuilder("alpha2", "neo-Hookean plus alpha2 = B.B")
@@ -126,7 +128,12 @@ ALPHA2_VARIANT = textwrap.dedent('''
         k_s = m.parameter("k_s", 2.0, "1", lower=0.0, positive=True)
         rho_sz = m.parameter("rho_sz", 2550.0, "kg/m^3", lower=0.0, positive=True)
         phi_J = m.parameter("phi_J", 0.64, "1", lower=0.0, upper=1.0, positive=True)
-        J, phi, B, L = m.state("J_se"), m.state("phi_s"), m.Be, m.L
+        J = m.scalar_state("J_se", kinematics="volumetric", lower=0.0, reference=1.0, initial=1.0,
+                           sample=[uniform(0.92, 1.1)])
+        B = m.tensor_state("Be", ("b11", "b22", "b33", "b12", "b13", "b23"))
+        phi = m.scalar_state("phi_s", kinematics="internal", lower=0.0, upper="phi_J",
+                             sample=[uniform("0.05*phi_J", "0.999*phi_J")])
+        L = m.L
         eps = guards.macaulay(1 - J)
         a1, a2 = t.trace(B), t.dot(B, B)
         m.set_energy((G_s * (-k_s * (eps + sp.log(1 - eps)) + (a1 - 3) / 2) + G_2 * (a2 - 3) / 2) / rho_sz)

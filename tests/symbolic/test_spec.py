@@ -2,6 +2,7 @@
 import pytest
 import sympy as sp
 
+from symgran.symbolic.states import uniform
 from symgran.symbolic import ModelBuilder, SingularPoint, SpecError
 
 REST = {"J_se": 1.0, "b11": 1.0, "b22": 1.0, "b33": 1.0, "b12": 0.0, "b13": 0.0, "b23": 0.0, "phi_s": 0.6}
@@ -9,11 +10,17 @@ REST = {"J_se": 1.0, "b11": 1.0, "b22": 1.0, "b33": 1.0, "b12": 0.0, "b13": 0.0,
 
 def builder():
     m = ModelBuilder("plain")
-    J, phi = m.state("J_se"), m.state("phi_s")
+    J = m.scalar_state("J_se", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
+    Be = m.tensor_state("Be", ("b11", "b22", "b33", "b12", "b13", "b23"))
+    phi = m.scalar_state("phi_s", kinematics="internal", lower=0.0, upper=1.0, sample=[uniform(0.1, 0.9)])
     G = m.parameter("G", 1.0, "Pa", lower=0.0, positive=True)
     m.set_density(phi / J)
-    m.set_energy(G * (sp.trace(m.Be) - 3))
-    m.set_elastic_rates(J_se=J * (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]))
+    m.set_energy(G * (sp.trace(Be) - 3))
+    Lp = m.L - (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]) / 3 * sp.eye(3)
+    rate = Lp * Be + Be * Lp.T
+    m.set_elastic_rates(J_se=J * (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]),
+                        **{n: rate[i, j] for n, (i, j) in zip(("b11", "b22", "b33", "b12", "b13", "b23"),
+                                                             ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))})
     return m
 
 

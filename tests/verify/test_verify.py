@@ -239,7 +239,8 @@ def test_lemmas_are_proved_and_a_false_lemma_is_not():
 
 def test_sign_procedure_uses_lemmas_and_refuses_what_it_cannot_prove():
     b = sp.symbols("b11 b22 b33 b12 b13 b23", real=True)
-    from symgran.symbolic import tensors as t
+    from symgran.symbolic.states import uniform
+from symgran.symbolic import tensors as t
     B = t.symmetric_from_components(b)
     lemmas = spd_lemmas(B)
     Binv = t.inverse_via_adjugate(B)
@@ -270,11 +271,17 @@ def test_a_model_without_certificate_is_not_proved(tmp_path):
     from symgran.symbolic import ModelBuilder
     from symgran.verify.symbolic import check_dissipation_certificate
     m = ModelBuilder("plain")
-    J, phi = m.state("J_se"), m.state("phi_s")
+    J = m.scalar_state("J_se", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
+    Be = m.tensor_state("Be", ("b11", "b22", "b33", "b12", "b13", "b23"))
+    phi = m.scalar_state("phi_s", kinematics="internal", lower=0.0, upper=1.0, sample=[uniform(0.1, 0.9)])
     G = m.parameter("G", 1.0, "Pa", lower=0.0, positive=True)
     m.set_density(phi / J)
-    m.set_energy(G * (sp.trace(m.Be) - 3))
-    m.set_elastic_rates(J_se=J * (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]))
+    m.set_energy(G * (sp.trace(Be) - 3))
+    Lp = m.L - (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]) / 3 * sp.eye(3)
+    rate = Lp * Be + Be * Lp.T
+    m.set_elastic_rates(J_se=J * (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]),
+                        **{n: rate[i, j] for n, (i, j) in zip(("b11", "b22", "b33", "b12", "b13", "b23"),
+                                                             ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))})
     r = check_dissipation_certificate(m.build())
     assert r.status == NOT_PROVED
     assert B_of(m.build()).shape == (3, 3)
