@@ -34,8 +34,9 @@ def _texts():
     texts = {}
     for c_file in sorted((ROOT / "generated").glob("*_c.c")):
         model = c_file.name[:-len("_c.c")]
-        n_p = ns.parameter_count(c_file.with_name(f"{model}_numpy.py"))
-        texts[f"generated._{ns.model_library_stem(model)}"] = ns.model_library_text(model, c_file.read_text(), n_p)
+        numpy_module = c_file.with_name(f"{model}_numpy.py")
+        texts[f"generated._{ns.model_library_stem(model)}"] = ns.model_library_text(
+            model, c_file.read_text(), ns.parameter_count(numpy_module), ns.state_groups(numpy_module))
     texts[f"symgran.native._{ns.CSV_STEM}"] = ns.csv_formatter_text()
     return texts
 

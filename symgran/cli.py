@@ -187,8 +187,16 @@ def _run(args) -> int:
     out = _output_folder("run", args.out)
     if out is None:
         return 2
+    model = None
+    if args.generated:
+        from .runtime import InvalidInputError, Model
+        try:
+            model = Model(path.model, directory=args.generated)
+        except InvalidInputError as exc:
+            print(f"symgran run: error: {args.path}: model {path.model!r}: {exc}", file=sys.stderr)
+            return 2
     try:
-        result = run_path(path, engine=args.engine)
+        result = run_path(path, engine=args.engine, model=model)
     except PathSpecError as exc:
         print(f"symgran run: error: {exc}", file=sys.stderr)
         return 2
@@ -267,6 +275,7 @@ def main(argv=None) -> int:
                    help="casadi: CVODES for strain-rate steps, IDAS for held stresses (the default); implicit: "
                    "fixed substeps of the material-point update, first order")
     r.add_argument("--out", default="out", help="output folder (default: out)")
+    r.add_argument("--generated", help="folder of the path's generated model (default: the project's generated/)")
     r.add_argument("--no-plots", action="store_true")
     r.set_defaults(func=_run)
     k = sub.add_parser("cache", help="list (or --clear) the compiled C libraries cached by source hash")

@@ -8,6 +8,7 @@ the CLI pins ``PYTHONHASHSEED=0`` for the generating process.
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -64,8 +65,12 @@ class Rendered:
     files: dict  # file name -> text
 
 
-def render_model(path: Path, command: str) -> Rendered:
+def render_model(path: Path, command: str, out_dir: Path | None = None) -> Rendered:
+    """``out_dir``: where the files will live; they record the derivation file's path relative to
+    it (``DERIVATION``), so that ``symgran verify NAME --generated DIR`` finds the derivation."""
     spec, sources = load_model(path)   # a variant's sources include the base it loads
+    out_dir = Path(out_dir) if out_dir is not None else default_generated_dir()
+    derivation = Path(os.path.relpath(Path(path).resolve(), out_dir.resolve())).as_posix()
     src_hash = source_hash(sources)
     label = f"{path.parent.name}/{path.name}" + "".join(
         f" + {Path(s).parent.name}/{Path(s).name}" for s in sorted({Path(s).name for s in sources[1:]}))
@@ -76,7 +81,7 @@ def render_model(path: Path, command: str) -> Rendered:
     files = {}
     for backend, render in (("numpy", render_numpy), ("casadi", render_casadi)):
         head = header(spec.name, label, src_hash, th, versions, command, backend)
-        files[f"{spec.name}_{backend}.py"] = render(d, progs, head, src_hash)
+        files[f"{spec.name}_{backend}.py"] = render(d, progs, head, src_hash, derivation)
     files[f"{spec.name}_c.c"] = render_c(d, progs, header(spec.name, label, src_hash, th, versions, command, "C"),
                                          src_hash)
     return Rendered(spec.name, files)
@@ -93,15 +98,15 @@ def _select(derivations: Path, models):
     return {m: files[m] for m in models}
 
 
-def render_models(derivations: Path, models=(), command="symgran generate") -> dict:
+def render_models(derivations: Path, models=(), command="symgran generate", out_dir=None) -> dict:
     out = {}
     for name, path in _select(Path(derivations), models).items():
-        out.update(render_model(path, command).files)
+        out.update(render_model(path, command, out_dir).files)
     return out
 
 
 def write_models(derivations: Path, out_dir: Path, models=(), command="symgran generate") -> list:
-    files = render_models(derivations, models, command)  # raises before anything is written
+    files = render_models(derivations, models, command, out_dir)  # raises before anything is written
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     init = out_dir / "__init__.py"
@@ -118,7 +123,7 @@ def write_models(derivations: Path, out_dir: Path, models=(), command="symgran g
 
 def check_models(derivations: Path, out_dir: Path, models=(), command="symgran generate") -> list:
     """Names of stale, missing or orphaned files; empty when generated/ is current."""
-    files = render_models(derivations, models, command)
+    files = render_models(derivations, models, command, out_dir)
     out_dir = Path(out_dir)
     problems = []
     for name, text in files.items():

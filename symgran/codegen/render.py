@@ -28,13 +28,14 @@ def header(model, source_label, source_hash, toolkit_hash, versions, command, ba
     return "\n".join(lines) + "\n"
 
 
-def _metadata(d: DerivedModel, source_hash) -> str:
+def _metadata(d: DerivedModel, source_hash, derivation="") -> str:
     s = d.spec
     bounds = tuple((p.lower, p.upper, p.lower_open, p.upper_open) for p in s.parameters)
     items = [
         ("MODEL", s.name),
         ("DOC", s.doc),
         ("SOURCE_HASH", source_hash),
+        ("DERIVATION", derivation),      # the derivation file, relative to the generated folder
         ("STATE_NAMES", tuple(q.name for q in s.states)),
         ("STATE_UNITS", tuple(q.unit for q in s.states)),
         ("INPUT_NAMES", tuple(q.name for q in s.inputs)),
@@ -129,8 +130,8 @@ def _numpy_function(name, doc, args, prog: Program, spec_names):
     body += _program_lines(prog, printer)
     rets = []
     for b in prog.blocks:
-        vals = ", ".join(printer.doprint(e) for e in b.exprs)
-        rets.append(f"_pack(({vals},), {b.shape!r}, {', '.join(args)})")
+        vals = "".join(printer.doprint(e) + ", " for e in b.exprs)     # () for a model without outputs
+        rets.append(f"_pack(({vals.rstrip()}), {b.shape!r}, {', '.join(args)})")
     body.append("return " + ", ".join(rets))
     inner = textwrap.indent("\n".join(body), " " * 8)
     return (f"def {name}({', '.join(args)}):\n    \"\"\"{doc}\"\"\"\n"
@@ -142,10 +143,10 @@ def _names(d: DerivedModel):
     return {"x": [q.name for q in s.states], "L": [q.name for q in s.inputs], "p": [p.name for p in s.parameters]}
 
 
-def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str) -> str:
+def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str, derivation: str = "") -> str:
     names = _names(d)
     parts = [head, f'"""Numpy functions of model {d.spec.name!r} (batch-first; see symgran.codegen.programs)."""\n',
-             _NUMPY_PRELUDE, "\n", _metadata(d, source_hash), _c_signatures(d, progs)]
+             _NUMPY_PRELUDE, "\n", _metadata(d, source_hash, derivation), _c_signatures(d, progs)]
     funcs = [
         ("rhs", "Right-hand side f(x, L, p) of (6), (9), (28): shape (..., n_x).", ("x", "L", "p"), progs.rhs),
         ("rate_parts", "Elastic rate (Gamma = 0, phi_s fixed) and inelastic rate, each (..., n_x).",
@@ -227,14 +228,14 @@ def _casadi_expr_function(name, args, prog: Program, spec_names):
     return f"def {name}({', '.join(args)}):\n{inner}\n"
 
 
-def render_casadi(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str) -> str:
+def render_casadi(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str, derivation: str = "") -> str:
     names = _names(d)
     n_out = len(d.spec.outputs)
     parts = [head, f'"""CasADi functions of model {d.spec.name!r}.\n\nColumn vectors: x (n_x, 1), L (9, 1) '
              'row-major, p (n_p, 1).  Batches are columns after ``Function.map(N)``: shape (n, N), the\n'
              'transpose of the numpy side.  Jacobians are CasADi AD of the printed rhs and stress, an\n'
              'independent route from the SymPy forward-mode Jacobians of the numpy module.\n"""\n',
-             _CASADI_PRELUDE, "\n", _metadata(d, source_hash)]
+             _CASADI_PRELUDE, "\n", _metadata(d, source_hash, derivation)]
     for name, args, prog in (("rhs_expr", ("x", "L", "p"), progs.rhs),
                              ("rate_parts_expr", ("x", "L", "p"), progs.rate_parts), ("stress_expr", ("x", "p"), progs.stress),
                              ("energetics_expr", ("x", "L", "p"), progs.energetics),

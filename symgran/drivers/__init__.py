@@ -1,4 +1,4 @@
 """Load paths on generated code."""
-from .strain_path import CSV_COLUMNS, PathError, StrainStep, Trajectory, constant, ramp, run_strain_path
+from .strain_path import PathError, StrainStep, Trajectory, constant, csv_columns, ramp, run_strain_path
 
-__all__ = ["CSV_COLUMNS", "PathError", "StrainStep", "Trajectory", "constant", "ramp", "run_strain_path"]
+__all__ = ["PathError", "StrainStep", "Trajectory", "constant", "csv_columns", "ramp", "run_strain_path"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..runtime.casadi_externals import ARGUMENTS, SIZES
+from ..runtime.casadi_externals import ARGUMENTS, sizes
 
 __all__ = ["Recorder", "mx_call", "oracle", "oracle_functions", "on_sx_graph"]
 
@@ -33,8 +33,10 @@ __all__ = ["Recorder", "mx_call", "oracle", "oracle_functions", "on_sx_graph"]
 class Recorder:
     """The model's ``*_expr`` interface, recording calls and returning placeholders."""
 
-    def __init__(self, externals):
+    def __init__(self, externals, n_x):
+        """``externals``: the compiled externals (None: the SX graph); ``n_x``: the model's states."""
         self.externals = externals
+        self.sizes = externals.sizes if externals is not None else sizes(n_x)   # each function's output length
         self.calls = []          # (kind, args, placeholder)
 
     def rhs_expr(self, x, L, p):
@@ -65,7 +67,7 @@ class Recorder:
                     raise ValueError(f"{kind}: argument {name} depends on another model function's output; "
                                      f"the compiled graph takes model-function arguments in t, x and p only "
                                      f"(use graph='sx')")
-        y = ca.SX.sym(f"{kind}{len(self.calls)}", SIZES[kind])
+        y = ca.SX.sym(f"{kind}{len(self.calls)}", self.sizes[kind])
         self.calls.append((kind, tuple(ca.SX(a) for a in args), y))
         return y
 

@@ -27,7 +27,8 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
     L_t = step.L(ts - t0) if step.clock == "local" else step.L(ts)     # local: time since the step started
     Lp_fun = ca.Function("Lp", [ts], [ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in L_t])])
     fd = FreeDirections.for_held(held, model.stress_names, directions) if held else None
-    x = np.asarray(x0, dtype=float).reshape(8)
+    n = model.n_x
+    x = np.asarray(x0, dtype=float).reshape(n)
     if fd is not None:
         T0 = fd.weights @ np.asarray(model.numpy.stress(x, P))
         tfns = [(targets or {}).get(h) for h in fd.names]
@@ -70,7 +71,8 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
             if fd is not None:
                 u = r[1]
             x = r[0]
-            state = np.concatenate([x, [state[8] * np.exp(h * (L[0] + L[4] + L[8])), state[9] + h * L[1]]])
+            J, gamma = state[n], state[n + 1]
+            state = np.concatenate([x, [J * np.exp(h * (L[0] + L[4] + L[8])), gamma + h * L[1]]])
             t = t + h
         T_out.append(np.array([t_out]))
         X_out.append(state[None])

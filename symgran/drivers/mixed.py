@@ -49,10 +49,11 @@ class _Step:
     """
 
     def __init__(self, model, externals, fd, step, targets, n_params, chunk, alpha, opts):
-        xs, us = ca.SX.sym("x", 10), ca.SX.sym("u", len(fd.names))
+        n = model.n_x                       # xs: the model's states, J, gamma
+        xs, us = ca.SX.sym("x", n + 2), ca.SX.sym("u", len(fd.names))
         ps, ts = ca.SX.sym("p", n_params), ca.SX.sym("t")
         Lc, tc = ca.SX.sym("L_const", 9), ca.SX.sym("target_const", len(fd.names))
-        rec = Recorder(externals)
+        rec = Recorder(externals, model.n_x)
         if step.clock != "global":
             raise ValueError(f"step {step.label!r}: held quantities take L on the global clock (L(t)), not "
                              f"clock = {step.clock!r}")
@@ -64,19 +65,19 @@ class _Step:
         target = tc if self.target_values is not None else target
         E = ca.DM(fd.E.T)
         W = ca.DM(fd.weights)
-        Th = ca.mtimes(W, rec.stress_expr(xs[:8], ps))
+        Th = ca.mtimes(W, rec.stress_expr(xs[:n], ps))
         dtarget = ca.jacobian(target, ts)
         self.n_held = len(fd.names)
         self.volumetric = not np.allclose(fd.trace_weights(), 0.0)
         I3 = ca.DM(np.eye(3).reshape(9))
 
         def F(L):     # (dT_h/dx) f(x, L) - target_h'
-            return ca.mtimes(W, rec.stress_rate_expr(xs[:8], L, ps)) - dtarget
+            return ca.mtimes(W, rec.stress_rate_expr(xs[:n], L, ps)) - dtarget
 
         L = Lp + ca.mtimes(E, us)
         c = -(L[0] + L[4] + L[8])
-        f = rec.rhs_expr(xs[:8], L, ps)
-        ode = ca.vertcat(f, xs[8] * (L[0] + L[4] + L[8]), L[1])
+        f = rec.rhs_expr(xs[:n], L, ps)
+        ode = ca.vertcat(f, xs[n] * (L[0] + L[4] + L[8]), L[1])
         drift = alpha * (Th - target)
         self.L_fun = ca.Function("L", [ts, us, Lc], [L])
         self.Lp_fun = ca.Function("Lp", [ts, Lc], [Lp])
@@ -105,7 +106,7 @@ class _Step:
         if sigma not in self._dae:
             ts, xs, us, ps, p_full = self._symbols
             ta, dl, tau = p_full[ps.numel()], p_full[ps.numel() + 1], ca.SX.sym("tau")
-            rec = Recorder(self._rec.externals)          # this branch's own copy of the recorded calls
+            rec = Recorder(self._rec.externals, self._model.n_x)    # this branch's own copy of the calls
             rec.calls = list(self._rec.calls)
             in_tau = rec.substitute(ts, ta + tau * dl)
             ode, alg = dl * in_tau(self._ode), in_tau(self._alg[sigma])
@@ -242,7 +243,7 @@ class _Run:
     def solve(self, dae, t, x, u_guess):
         Lp = np.array(dae.Lp_fun(t)).ravel()
         _, rate = dae.target_fun(t)
-        return solve_rates(self.model, x[:8], Lp, self.fd.names, self.P, u_guess=u_guess,
+        return solve_rates(self.model, x[:self.model.n_x], Lp, self.fd.names, self.P, u_guess=u_guess,
                            directions=self.fd.E, target_rate=np.array(rate).ravel())
 
     def _decide(self, k, step, dae, t, x, u_guess, probe):
@@ -259,7 +260,8 @@ class _Run:
         return sol.u, sigma
 
     def _unsolved(self, k, step, t, x, sol):
-        where = f"in step {k + 1} ({step.label or 'unnamed'}) at t = {float(t)!r}, state {x[:8].tolist()}"
+        state = x[:self.model.n_x].tolist()
+        where = f"in step {k + 1} ({step.label or 'unnamed'}) at t = {float(t)!r}, state {state}"
         held = ", ".join(self.fd.names)
         if sol.status == NO_SOLUTION:
             return self.fail(f"no velocity gradient satisfies the held {held} {where}: {sol.describe()}")
@@ -293,7 +295,8 @@ class _Run:
                 stalled = stalled + 1 if t_new <= t_prev else 0
                 if stalled > 2:
                     raise self.fail(f"branch switching at D.I = 0 makes no progress in step {k + 1} "
-                                    f"({step.label or 'unnamed'}) at t = {float(t_new)!r}, state {x[:8].tolist()}: "
+                                    f"({step.label or 'unnamed'}) at t = {float(t_new)!r}, state "
+                                    f"{x[:self.model.n_x].tolist()}: "
                                     f"D.I changes sign within the integration tolerance; tighten rtol")
                 self.branch_switches.append((float(t_new), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
                 t = t_new
@@ -353,6 +356,6 @@ class _Run:
         if not sol.ok:
             return self._unsolved(k, step, t_f, x_lo, sol)
         return self.fail(f"IDAS failed in step {k + 1} ({step.label or 'unnamed'}) on the {_BRANCH_NAMES[sigma]} branch "
-                         f"after t = {float(t_f)!r}, state {x_lo[:8].tolist()}, where freed rates exist "
-                         f"(u = {sol.u.tolist()}; {sol.describe()}); IDAS, whose t is the step's normalised time "
+                         f"after t = {float(t_f)!r}, state {x_lo[:self.model.n_x].tolist()}, where freed rates "
+                         f"exist (u = {sol.u.tolist()}; {sol.describe()}); IDAS, whose t is the step's normalised time "
                          f"(t - t_start) / duration: {str(exc).splitlines()[0]}")

@@ -112,6 +112,7 @@ class RateSolution:
     solutions: list = field(default_factory=list)
     branches: dict = field(default_factory=dict)
     condition: dict = field(default_factory=dict)
+    held: tuple = ()          # the held quantities, for the message
 
     @property
     def ok(self):
@@ -124,10 +125,11 @@ class RateSolution:
             parts.append(f"volumetric residual at D.I = 0: r0 = {c['r0']:.6g} 1/s")
             parts.append(f"compaction slope s+ = {c['slope_compaction']:.6g}, dilation slope s- = "
                          f"{c['slope_dilation']:.6g}")
+            held = f"with {', '.join(self.held)} held, " if self.held else ""
             if c["r0"] < 0 and c["slope_compaction"] <= 0:
-                parts.append("r0 < 0 needs compaction (D.I < 0), but compaction makes r more negative (s+ <= 0): "
-                             "with phi_c > phi_s and large Gamma, phi_s rises faster than compaction compresses "
-                             "the particles")
+                parts.append(f"r0 < 0 needs compaction (D.I < 0), but compaction makes r more negative (s+ <= 0): "
+                             f"{held}the inelastic rates of this state lower the pressure faster than compaction "
+                             f"raises it")
             elif c["r0"] > 0 and c["slope_dilation"] <= 0:
                 parts.append("r0 > 0 needs dilation (D.I > 0), but the dilation slope is <= 0")
         for name, b in self.branches.items():
@@ -184,17 +186,21 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
     failed`` (a branch solve did not converge, so nothing is decided).
     """
     P = model.parameters() if p is None else model.check_parameters(p)
-    x = np.asarray(x, dtype=float).reshape(8)
+    x = np.asarray(x, dtype=float).reshape(model.n_x)
     L_prescribed = np.asarray(L_prescribed, dtype=float).reshape(9)
     fd = FreeDirections.for_held(held, model.stress_names, directions)
     k = len(fd.names)
     # the generated C (the numpy module's own program, so the same kink convention), else numpy
     kern = model.kernels()
     T, dT = kern.stress_jac(x, P)
-    dTh = fd.weights @ dT                                         # (k, 8)
-    # rows in units of 1/s: stress rates over the held stresses' magnitude
-    row_scale = max(float(np.max(np.abs(fd.weights @ T))), 1e-300)
+    dTh = fd.weights @ dT                                         # (k, n_x)
+    # rows in units of 1/s: stress rates over the held stresses' magnitude, or, where that is
+    # below 1e-3 of the held stresses' stiffness against the freed rates (a path held stress
+    # free), over that; the tolerance no finer than the rows' round-off (about eps stiffness/scale)
     rate_scale = max(np.max(np.abs(L_prescribed)), 1e-3)
+    stiffness = float(np.max(np.abs(dTh @ kern.rhs_jac(x, L_prescribed, P)[2] @ fd.E.T)))
+    row_scale = max(float(np.max(np.abs(fd.weights @ T))), 1e-3 * stiffness, 1e-300)
+    tol_f = rate_scale * max(tol, 8 * np.finfo(float).eps * stiffness / row_scale)
     rate0 = np.zeros(k) if target_rate is None else np.asarray(target_rate, dtype=float).reshape(k)
     I3 = np.eye(3).reshape(9)
 
@@ -213,14 +219,13 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
     def residual(u):
         return float(np.max(np.abs(F(u)[0]))) * row_scale
 
-    tol_f = tol * rate_scale
     w = fd.trace_weights()
     u0 = np.zeros(k) if u_guess is None else np.asarray(u_guess, dtype=float).reshape(k)
 
     def smooth_solve(condition=None):
         u, ok = _newton(F, u0, tol_f)
         return RateSolution(SOLVED if ok else NEWTON_FAILED, u if ok else None, residual(u) if ok else float("nan"),
-                            [u] if ok else [], condition=condition or {})
+                            [u] if ok else [], condition=condition or {}, held=fd.names)
 
     if np.allclose(w, 0.0):
         return smooth_solve()         # no volumetric freedom: the kink at D.I = 0 is fixed by the prescription
@@ -276,6 +281,6 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
 
     if roots:
         u = min(roots, key=lambda r: np.linalg.norm(r - u0))
-        return RateSolution(SOLVED, u, residual(u), roots, branches, condition)
+        return RateSolution(SOLVED, u, residual(u), roots, branches, condition, fd.names)
     status = NO_SOLUTION if all(b["converged"] for b in branches.values()) else NEWTON_FAILED
-    return RateSolution(status, None, float("nan"), [], branches, condition)
+    return RateSolution(status, None, float("nan"), [], branches, condition, fd.names)

@@ -73,15 +73,18 @@ class BuiltStep:
         return np.concatenate([P, [t_start, duration], Lc])
 
 
-def reference_state(n_x):
-    """CVODES integrates x - reference_state: J_se, the diagonal of B_e and det F less 1.
+def reference_state(model, n_x):
+    """CVODES integrates x - reference_state: the model's states less their declared references
+    (``StateLayout.reference``: a scalar's reference, the identity for a tensor) and det F less 1.
 
     Its error test is relative to each state's size, and near the reference these are 1 plus
-    elastic strains of 1e-3: taken as they are, rtol 1e-10 would hold J_se - 1, on which p
-    hangs, to only 1e-7 of itself.  The deviations are held to rtol of their own size.
+    elastic strains of 1e-3: taken as they are, rtol 1e-10 would hold a volume ratio's deviation
+    from 1, on which the pressure hangs, to only 1e-7 of itself.  The deviations are held to rtol
+    of their own size.
     """
     offset = np.zeros(n_x)
-    offset[[0, 1, 2, 3, 8]] = 1.0
+    offset[:model.n_x] = model.layout.reference()
+    offset[model.n_x] = 1.0                           # J = det F
     return offset
 
 
@@ -90,16 +93,18 @@ def _symbols(n_x, n_p):
             ca.SX.sym("L_const", 9))
 
 
-def _coupled_L(cas, step, t, s, xs, ps, coupling, stress_names, depends, L_const):
+def _coupled_L(cas, step, t, s, xs, ps, coupling, model, depends, L_const):
     """The step's L with the coupling's components set from its states, and its extra rates.
 
     ``t`` is global time, ``s`` the time since the step started (what a step on the local
     clock reads).  An L that depends on none of ``depends`` is replaced by the symbols
-    ``L_const``; its values are returned beside it (else None).
+    ``L_const``; its values are returned beside it (else None).  ``xs``: the model's states,
+    J, gamma, then the coupling's.
     """
+    n = model.n_x
     L = [ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(s if step.clock == "local" else t)]
     if coupling is not None:
-        y = xs[10:10 + len(coupling.names)]
+        y = xs[n + 2:n + 2 + len(coupling.names)]
         for name, value in coupling.L(y, t).items():
             if name not in L_INDEX:
                 raise ValueError(f"coupling sets {name!r}, which is not one of {', '.join(L_INDEX)}")
@@ -111,18 +116,20 @@ def _coupled_L(cas, step, t, s, xs, ps, coupling, stress_names, depends, L_const
         Lv = L_const
     if coupling is None:
         return Lv, values, []
-    T = cas.stress_expr(xs[:8], ps)
-    Td = {n: T[i] for i, n in enumerate(stress_names)}
+    T = cas.stress_expr(xs[:n], ps)
+    Td = {name: T[i] for i, name in enumerate(model.stress_names)}
     Td["p"] = -(Td["T11"] + Td["T22"] + Td["T33"]) / 3
     dy = coupling.rhs(y, Td, t)
-    dissipation = cas.energetics_expr(xs[:8], Lv, ps)[2]
+    dissipation = cas.energetics_expr(xs[:n], Lv, ps)[model.numpy.ENERGETICS_NAMES.index("dissipation")]
     return Lv, values, [ca.vertcat(*dy), dissipation]
 
 
-def _rates(recorder, step, coupling, stress_names, t, s, xs, ps, depends, L_const):
-    Lv, values, extra = _coupled_L(recorder, step, t, s, xs, ps, coupling, stress_names, depends, L_const)
-    f = recorder.rhs_expr(xs[:8], Lv, ps)
-    ode = ca.vertcat(f, xs[8] * (Lv[0] + Lv[4] + Lv[8]), Lv[1], *extra)
+def _rates(recorder, step, coupling, model, t, s, xs, ps, depends, L_const):
+    """The ODE of a step: the model's rates, J' = J tr L, gamma' = L12, then the coupling's."""
+    n = model.n_x
+    Lv, values, extra = _coupled_L(recorder, step, t, s, xs, ps, coupling, model, depends, L_const)
+    f = recorder.rhs_expr(xs[:n], Lv, ps)
+    ode = ca.vertcat(f, xs[n] * (Lv[0] + Lv[4] + Lv[8]), Lv[1], *extra)
     return ode, Lv, values
 
 
@@ -130,8 +137,8 @@ def step_dae(model, externals, step, coupling, ts, xs, ps, name="ode"):
     """One step's ODE in real time t, for tests and for callers with their own integrator: a dae
     dict on the SX graph (externals None) or the compiled oracle Function; and its L(t, x).  A step
     on the local clock starts at t = 0 here."""
-    rec = Recorder(externals)
-    ode, Lv, _ = _rates(rec, step, coupling, model.stress_names, ts, ts, xs, ps, None, None)
+    rec = Recorder(externals, model.n_x)
+    ode, Lv, _ = _rates(rec, step, coupling, model, ts, ts, xs, ps, None, None)
     if externals is None:
         return {"x": xs, "p": ps, "t": ts, "ode": on_sx_graph(model, rec, ode)}, Lv
     return oracle(name, rec, ts, xs, ps, ode), Lv
@@ -150,13 +157,12 @@ def build_step(model, externals, step, coupling, n_x, n_out, options) -> BuiltSt
     if known is not None and known[0] is model and known[1] is coupling:
         return known[2]
     tau, zs, ps, ta, dl, L_const = _symbols(n_x, len(model.parameter_names))
-    offset = reference_state(n_x)
+    offset = reference_state(model, n_x)
     xs = zs + ca.DM(offset)             # the model's states; CVODES's are zs (``reference_state``)
     ts = ca.SX.sym("t")                 # L(t) and the coupling see a symbol (they may differentiate in t)
     ss = ca.SX.sym("s")                 # the time since the step started, for a step on the local clock
-    rec = Recorder(externals)
-    ode, Lv, values = _rates(rec, step, coupling, model.stress_names, ts, ss, xs, ps, ca.vertcat(ts, ss, zs),
-                             L_const)
+    rec = Recorder(externals, model.n_x)
+    ode, Lv, values = _rates(rec, step, coupling, model, ts, ss, xs, ps, ca.vertcat(ts, ss, zs), L_const)
     structure = _structure(rec, ode, Lv)
     key = ("sx" if externals is None else "compiled", tuple(kind for kind, _, _ in rec.calls), structure, n_x,
            n_out, tuple(sorted(options.items())))

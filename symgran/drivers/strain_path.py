@@ -18,20 +18,23 @@ import numpy as np
 from ..runtime.c_library import CLibrary
 from ..runtime.casadi_calls import call_into
 from ..runtime.model import Model
-from ..runtime.tensors import sym_matrix
 from ..runtime.validate import state_problems
-from .coupling import Coupling
+from .coupling import L_INDEX, Coupling
 from .step_ode import build_step, step_dae
 
 __all__ = ["StrainStep", "StrainSegments", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "step_dae",
-           "CSV_COLUMNS"]
+           "csv_columns", "state_violation"]
 
-CSV_COLUMNS = (["t"] + [f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
-               + ["T11", "T22", "T33", "T12", "T13", "T23", "p", "J", "gamma",
-                  "J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s",
-                  "phi_c", "eps_v", "I", "kappa", "Gamma", "dissipation", "det_B_minus_1"])
-DRIFT_TOLERANCE = 1e-8      # |det Be - 1| and the mass balance's relative drift a run may reach
+DRIFT_TOLERANCE = 1e-8      # |det - 1| of a tensor state and the mass balance's relative drift a run may reach
 RECOVERY_DEPTH = 6          # halvings of a failed step to keep the outputs before the failure
+
+
+def csv_columns(model: Model) -> list:
+    """The normative CSV columns of a path on ``model``: time, L, the stress, the mean pressure p,
+    J = det F and gamma = int L12 dt, the model's states, then the columns its derivation declares
+    (``COLUMNS``: outputs and ``dissipation``)."""
+    return (["t", *L_INDEX, *model.stress_names, "p", "J", "gamma", *model.state_names,
+             *model.numpy.COLUMNS])
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,13 +72,16 @@ def ramp(L_start, L_end, t_start, duration):
 @dataclass
 class Trajectory:
     t: np.ndarray
-    x: np.ndarray            # (n, 8)
+    x: np.ndarray            # (n, n_x): the model's states
     L: np.ndarray            # (n, 9)
     J: np.ndarray
     gamma: np.ndarray
     step_index: np.ndarray
     columns: dict = field(default_factory=dict)
-    extra_columns: tuple = ()      # written after CSV_COLUMNS, e.g. a coupling's u, udot
+    extra_columns: tuple = ()      # written after column_names, e.g. a coupling's u, udot
+    column_names: tuple = ()       # the normative CSV columns (``csv_columns`` of the model)
+    model: Model | None = field(default=None, repr=False)
+    P: np.ndarray | None = field(default=None, repr=False)     # the parameters of the run
 
     def column(self, name):
         return self.columns[name]
@@ -83,26 +89,42 @@ class Trajectory:
     def head(self, n):
         """The first n output points."""
         return Trajectory(self.t[:n], self.x[:n], self.L[:n], self.J[:n], self.gamma[:n], self.step_index[:n],
-                          {k: v[:n] for k, v in self.columns.items()}, self.extra_columns)
+                          {k: v[:n] for k, v in self.columns.items()}, self.extra_columns, self.column_names,
+                          self.model, self.P)
+
+    def mass(self):
+        """rho J per row (the model's density times det F): constant on every path."""
+        return mass_of(self.model, self.x, self.J, self.P)
 
     def worst(self):
-        """Worst values of the run checks: D >= 0, |det Be - 1|, mass balance phi_s J / J_se, admissibility."""
-        mass = self.x[:, 7] * self.J / self.x[:, 0]
-        B = sym_matrix(self.x[:, 1:7])
-        return {"min_dissipation": float(np.min(self.columns["dissipation"])),
-                "max_abs_det_B_minus_1": float(np.max(np.abs(self.columns["det_B_minus_1"]))),
-                "mass_balance_rel_drift": float(np.max(np.abs(mass / mass[0] - 1))),
-                # admissibility: J_se > 0, Be SPD, 0 < phi_s (< phi_J is checked where phi_J is known)
-                "min_J_se": float(np.min(self.x[:, 0])),
-                "min_eigenvalue_Be": float(np.min(np.linalg.eigvalsh(B)[:, 0])),
-                "min_phi_s": float(np.min(self.x[:, 7])), "max_phi_s": float(np.max(self.x[:, 7]))}
+        """Worst values of the run checks: D >= 0, |det - 1| of the tensor state, the mass balance
+        rho J, and the range of each state (admissibility: ``first_violation``)."""
+        layout = self.model.layout
+        out = {}
+        if "dissipation" in self.columns:
+            out["min_dissipation"] = float(np.min(self.columns["dissipation"]))
+        tensor = layout.tensor["name"] if layout.tensor else None
+        if tensor:
+            out[f"max_abs_det_{tensor}_minus_1"] = float(np.max(np.abs(layout.det_defect(self.x))))
+        mass = self.mass()
+        out["mass_balance_rel_drift"] = float(np.max(np.abs(mass / mass[0] - 1)))
+        for g in layout.groups:
+            name = g["name"]
+            if g["kind"] == "scalar":
+                v = self.x[:, g["index"]]
+                out[f"min_{name}"], out[f"max_{name}"] = float(np.min(v)), float(np.max(v))
+            else:
+                lam = np.linalg.eigvalsh(layout.tensor_matrices(self.x))[:, 0]
+                out[f"min_eigenvalue_{name}"] = float(np.min(lam))
+        return out
 
     def first_violation(self, drift_tol=DRIFT_TOLERANCE):
         """(row, what) of the first row whose stress or dissipation is not finite, else whatever
         ``state_violation`` finds; None when every row holds."""
-        found = state_violation(np.column_stack([self.x, self.J]), self.x[0, 7] * self.J[0] / self.x[0, 0],
-                                drift_tol)
-        cols = [c for c in self.columns if c in ("T11", "T22", "T33", "T12", "T13", "T23", "p", "dissipation")]
+        mass0 = float(self.mass()[0])
+        found = state_violation(self.model, np.column_stack([self.x, self.J]), mass0, self.P, drift_tol)
+        watched = (*self.model.stress_names, "p", "dissipation")
+        cols = [c for c in self.columns if c in watched]
         bad = ~np.all(np.isfinite(np.column_stack([self.columns[c] for c in cols])), axis=1) if cols else None
         if bad is not None and bad.any():
             k = int(np.flatnonzero(bad)[0])
@@ -124,7 +146,7 @@ class Trajectory:
                 self.write_csv(tmp, curve, curve_name, "a", header)
             return
         from ..runtime.fast_csv import csv_rows
-        names = list(CSV_COLUMNS) + list(self.extra_columns)
+        names = list(self.column_names) + list(self.extra_columns)
         cols = ([curve_name] if curve is not None else []) + names
         table = np.column_stack([np.asarray(self.columns[c], dtype=float) for c in names])
         prefix = "" if curve is None else _csv_field(curve) + ","
@@ -138,18 +160,26 @@ class Trajectory:
                 fh.write(block)
 
 
-def state_violation(X, mass0, drift_tol=DRIFT_TOLERANCE):
+def mass_of(model, x, J, P):
+    """rho J: the model's density (a generated function of state and parameters) times det F."""
+    with np.errstate(all="ignore"):
+        return np.asarray(model.numpy.density(np.asarray(x)[..., :model.n_x], P), dtype=float) * J
+
+
+def state_violation(model, X, mass0, P, drift_tol=DRIFT_TOLERANCE):
     """(row, what) of the first row of full states X ([model states, J, ...]) that is not admissible
-    (``state_problems``, with |det Be - 1| held to ``drift_tol``) or lets the relative drift of the
-    mass balance phi_s J / J_se pass ``drift_tol``; None when all hold.  The integrator must hold
-    the invariants: a run past them is no result."""
+    (``state_problems``: the domain the model declares, at parameters P, with |det - 1| of a tensor
+    state held to ``drift_tol``) or lets the relative drift of the mass balance rho J pass
+    ``drift_tol``; None when all hold.  The integrator must hold the invariants: a run past them
+    is no result."""
     if len(X) == 0:
         return None
-    why = state_problems(X[:, :8], np.inf, drift_tol)
+    n = model.n_x
+    why = state_problems(model.layout, X[:, :n], P, drift_tol)
     with np.errstate(all="ignore"):
-        drift = np.abs(X[:, 7] * X[:, 8] / X[:, 0] / mass0 - 1)
-    for k in np.flatnonzero((why == "") & (drift > drift_tol)):
-        why[k] = f"the mass balance phi_s J / J_se drifted by {drift[k]:.4g} (more than {drift_tol:g})"
+        drift = np.abs(mass_of(model, X[:, :n], X[:, n], P) / mass0 - 1)
+    for k in np.flatnonzero((why == "") & ~(drift <= drift_tol)):
+        why[k] = f"the mass balance rho J drifted by {drift[k]:.4g} (more than {drift_tol:g})"
     bad = np.flatnonzero(why != "")
     return None if not bad.size else (int(bad[0]), why[bad[0]])
 
@@ -168,23 +198,29 @@ class PathError(RuntimeError):
 
 
 def _post(model: Model, P, t, X, L, J, gamma, steps, extra=None):
+    """The trajectory's columns: the model's outputs and energetics first, then the toolkit's (t, L,
+    stress, the mean pressure p, J, gamma, the states), so that a model output named like one of
+    these does not replace it."""
     n = model.kernels()          # the generated C library, or numpy without a compiler
     T = n.stress(X, P)
     out = n.outputs(X, L, P)
     en = n.energetics(X, L, P)
-    cols = {"t": t}
-    for k, name in enumerate(model.input_names):
+    cols = {}
+    for k, name in enumerate(model.output_names):
+        cols[name] = out[:, k]
+    for k, name in enumerate(model.numpy.ENERGETICS_NAMES):
+        cols[name] = en[:, k]
+    cols["t"] = t
+    for name, k in L_INDEX.items():
         cols[name] = L[:, k]
     for k, name in enumerate(model.stress_names):
         cols[name] = T[:, k]
+    cols["p"] = -(cols["T11"] + cols["T22"] + cols["T33"]) / 3
+    cols["J"], cols["gamma"] = J, gamma
     for k, name in enumerate(model.state_names):
         cols[name] = X[:, k]
-    for k, name in enumerate(model.output_names):
-        cols[name] = out[:, k]
-    cols["J"], cols["gamma"] = J, gamma
-    cols["dissipation"] = en[:, 2]
     cols.update(extra or {})
-    return Trajectory(t, X, L, J, gamma, steps, cols, tuple(extra or ()))
+    return Trajectory(t, X, L, J, gamma, steps, cols, tuple(extra or ()), tuple(csv_columns(model)), model, P)
 
 
 def step_grid(step, total, samples, t_start):
@@ -194,17 +230,19 @@ def step_grid(step, total, samples, t_start):
 
 
 def partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names=()):
-    """The trajectory computed so far, from the per-segment output lists (state columns 10... are extras)."""
+    """The trajectory computed so far, from the per-segment output lists (full states: the model's,
+    J, gamma, then the extras)."""
     X = np.concatenate(X_out)
     L = np.concatenate(L_out) if L_out else np.zeros((len(X), 9))
-    extra = {name: X[:, 10 + i] for i, name in enumerate(extra_names)}
-    return _post(model, P, np.concatenate(T_out), X[:, :8], L, X[:, 8], X[:, 9], np.concatenate(S_out), extra)
+    n = model.n_x
+    extra = {name: X[:, n + 2 + i] for i, name in enumerate(extra_names)}
+    return _post(model, P, np.concatenate(T_out), X[:, :n], L, X[:, n], X[:, n + 1], np.concatenate(S_out), extra)
 
 
 def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out, extra_names=()):
     """PathError naming step, time and state, carrying the history computed so far."""
     return PathError(f"integration failed in step {k + 1} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
-                     f"state {state[:8].tolist()}: {str(exc).splitlines()[0]}",
+                     f"state {state[:model.n_x].tolist()}: {str(exc).splitlines()[0]}",
                      partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names))
 
 
@@ -235,7 +273,7 @@ class StrainSegments:
         self.model, self.P, self.coupling = model, P, coupling
         self.externals = externals_for(model, graph)
         self.extra_names = () if coupling is None else tuple(coupling.names) + ("dissipated",)
-        self.n_x = 10 + len(self.extra_names)
+        self.n_x = model.n_x + 2 + len(self.extra_names)
         # SUNDIALS' own warnings would go to stderr raw; a failure is reported with its flag instead
         self.options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps),
                         "disable_internal_warnings": True}

@@ -1,18 +1,21 @@
 """Strongly objective implicit material-point update, batch-first.
 
-For a step of size h with a velocity gradient L held constant over it:
+The state's layout comes from the model's metadata (``runtime.layout.StateLayout``): scalars
+whose kinematics is "volumetric" (elastic rate x tr L, the kinematics of (6)), "internal"
+scalars (elastic rate 0) and at most one unimodular tensor B (elastic rate L'B + BL'ᵀ, the
+kinematics of (9)).  For a step of size h with a velocity gradient L held constant over it:
 
-1. **Elastic predictor, exact.** With Γ = 0 and φ̇s = 0 the rates (6), (9) are
-   J̇se = J_se tr L and Ḃe = L′Be + BeL′ᵀ, solved exactly by
-   J_se,pred = J_se,n exp(h tr L) and Be,pred = F̄ Be,n F̄ᵀ with F̄ = exp(hL′),
-   the unimodular part of exp(hL).  A rigid rotation is therefore applied
-   exactly: L = W gives Be,n+1 = R Be,n Rᵀ, R = exp(hW).
+1. **Elastic predictor, exact.** With every inelastic mechanism off the elastic rates
+   (6), (9) are solved exactly: x_pred = x_n exp(h tr L) for each volumetric scalar,
+   x_pred = x_n for each internal one, and B_pred = F̄ B_n F̄ᵀ with F̄ = exp(hL′), the
+   unimodular part of exp(hL).  A rigid rotation is therefore applied exactly: L = W
+   gives B_n+1 = R B_n Rᵀ, R = exp(hW).
 2. **Inelastic corrector, backward Euler.** x = x_pred + h f_inel(x, L),
    solved by Newton with the generated Jacobian ∂f_inel/∂x (the residual
    Jacobian is I − h ∂f_inel/∂x).  f_inel is isotropic, so the corrector
    commutes with rotations and the update is strongly objective.
-3. **Projection.** Be ← Be / det(Be)^(1/3): the inelastic rate is tangent to
-   det Be = 1 (verified symbolically), so the discrete step leaves only an
+3. **Projection.** B ← B / det(B)^(1/3): the inelastic rate is tangent to
+   det B = 1 (verified symbolically), so the discrete step leaves only an
    O(h²) defect, which the projection removes exactly.
 
 This is the operator split of the Hollenstein–Jabareen–Rubin integrators the
@@ -28,10 +31,12 @@ Runtime only: imports numpy and a generated module, never SymPy.
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..runtime.layout import StateLayout
 from ..runtime.tensors import SYM_INDEX as _SYM
 from ..runtime.validate import InvalidInputError, check_parameters, state_problems
 from ..runtime.tensors import sym_components as _components
@@ -46,9 +51,9 @@ MAX_NEWTON_ITERATIONS = 50
 class StepResult:
     """One step for a batch of N points; nothing is raised for a failed point."""
 
-    x: np.ndarray            # (N, 8) state at the end of the step
+    x: np.ndarray            # (N, n_x) state at the end of the step
     stress: np.ndarray       # (N, 6)
-    dx_dL: np.ndarray        # (N, 8, 9) consistent tangent of the state
+    dx_dL: np.ndarray        # (N, n_x, 9) consistent tangent of the state
     dT_dL: np.ndarray        # (N, 6, 9) consistent tangent of the stress
     converged: np.ndarray    # (N,) bool
     iterations: np.ndarray   # (N,) Newton iterations
@@ -70,7 +75,7 @@ def newton(residual_and_jacobian, y0, scale, tol=1e-10, max_iterations=MAX_NEWTO
     the rows ``rows``; convergence is ||R / scale||_inf <= tol per point.  With
     ``residual(y, rows)`` given, each Newton step is backtracked (halved up to
     ``max_halvings`` times) until the scaled residual decreases, which keeps the
-    iteration from diverging across the model's kinks (J_se = 1, yield).
+    iteration from diverging across the model's kinks (e.g. the onset of yield).
     """
     y = y0.copy()
     n = y.shape[0]
@@ -193,52 +198,77 @@ def _expm_and_frechet(A, directions):
     return X, dX
 
 
-def _predictor(x, L, h):
-    """Exact elastic step and its derivative with respect to L (row-major)."""
+def _predictor(layout, x, L, h):
+    """Exact elastic step of (6), (9) and its derivative with respect to L (row-major): each
+    volumetric scalar times exp(h tr L), the tensor F̄ B F̄ᵀ, the internal scalars unchanged."""
     n = x.shape[0]
     Lm = L.reshape(n, 3, 3)
     trL = np.trace(Lm, axis1=1, axis2=2)
-    Lp = Lm - trL[:, None, None] / 3 * np.eye(3)
-    basis = np.eye(9).reshape(9, 3, 3)
-    dev_basis = basis - np.trace(basis, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
-    F, dF = _expm_and_frechet(h * Lp, h * dev_basis)           # F̄ = exp(hL'), dF̄/dL_k
-    B = _to_matrix(x[:, 1:7])
-    FB = F @ B
-    Bp = FB @ np.transpose(F, (0, 2, 1))
-    dB = dF @ (B @ np.transpose(F, (0, 2, 1)))[:, None] + (FB[:, None] @ np.transpose(dF, (0, 1, 3, 2)))
     xp = x.copy()
-    xp[:, 0] = x[:, 0] * np.exp(h * trL)
-    xp[:, 1:7] = _components(Bp)
-    dxp = np.zeros((n, 8, 9))
-    dxp[:, 0, [0, 4, 8]] = (xp[:, 0] * h)[:, None]
-    dxp[:, 1:7, :] = np.transpose(_components(dB), (0, 2, 1))
+    dxp = np.zeros((n, layout.n, 9))
+    vol = list(layout.volumetric)
+    if vol:
+        xp[:, vol] = x[:, vol] * np.exp(h * trL)[:, None]
+        for i in vol:
+            dxp[:, i, [0, 4, 8]] = (xp[:, i] * h)[:, None]
+    if layout.tensor is not None:
+        t = layout.tensor_slice
+        Lp = Lm - trL[:, None, None] / 3 * np.eye(3)
+        basis = np.eye(9).reshape(9, 3, 3)
+        dev_basis = basis - np.trace(basis, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+        F, dF = _expm_and_frechet(h * Lp, h * dev_basis)           # F̄ = exp(hL'), dF̄/dL_k
+        B = _to_matrix(x[:, t])
+        FB = F @ B
+        Bp = FB @ np.transpose(F, (0, 2, 1))
+        dB = dF @ (B @ np.transpose(F, (0, 2, 1)))[:, None] + (FB[:, None] @ np.transpose(dF, (0, 1, 3, 2)))
+        xp[:, t] = _components(Bp)
+        dxp[:, t, :] = np.transpose(_components(dB), (0, 2, 1))
     return xp, dxp
 
 
-def _project(x):
-    """Be / det(Be)^(1/3), and the derivative of the projected state (n, 8, 8)."""
-    n = x.shape[0]
+def _project(layout, x):
+    """B / det(B)^(1/3) of the tensor state, and the derivative of the projected state (n, n_x, n_x)."""
+    n, m = x.shape[0], layout.n
     ok = np.all(np.isfinite(x), axis=1)
-    B = _to_matrix(np.where(ok[:, None], x, 0.0)[:, 1:7]) + (~ok)[:, None, None] * np.eye(3)
+    y = x.copy()
+    J = np.tile(np.eye(m), (n, 1, 1))
+    if layout.tensor is None:
+        y[~ok] = np.nan
+        return y, J
+    t = layout.tensor_slice
+    B = _to_matrix(np.where(ok[:, None], x, 0.0)[:, t]) + (~ok)[:, None, None] * np.eye(3)
     det = np.linalg.det(B)
     ok &= det > 0
     B[~ok] = np.eye(3)   # a diverged point: keep it NaN below, but never raise
     det[~ok] = 1.0
     s = np.cbrt(det)
-    y = x.copy()
-    y[:, 1:7] = x[:, 1:7] / s[:, None]
+    y[:, t] = x[:, t] / s[:, None]
     y[~ok] = np.nan
-    J = np.tile(np.eye(8), (n, 1, 1))
     Binv = np.linalg.inv(B)
     # d(b/s) = db/s - b/(3 s) tr(B^-1 dB); tr(B^-1 dB) over the 6 components (off-diagonals twice)
     g = np.stack([Binv[:, i, j] * (1 if i == j else 2) for i, j in _SYM], axis=-1)   # (n, 6)
-    J[:, 1:7, 1:7] = (np.eye(6)[None] - x[:, 1:7, None] * g[:, None, :] / 3) / s[:, None, None]
+    J[:, t, t] = (np.eye(6)[None] - x[:, t, None] * g[:, None, :] / 3) / s[:, None, None]
     return y, J
+
+
+_LAYOUTS = weakref.WeakKeyDictionary()
+
+
+def state_layout(kernels) -> StateLayout:
+    """The state layout of ``kernels`` (a generated numpy module, or a backend whose ``metadata`` is
+    one), read once per module from its ``STATE_GROUPS``."""
+    layout = getattr(kernels, "layout", None)
+    if isinstance(layout, StateLayout):
+        return layout
+    meta = getattr(kernels, "metadata", kernels)
+    if meta not in _LAYOUTS:
+        _LAYOUTS[meta] = StateLayout(meta)
+    return _LAYOUTS[meta]
 
 
 def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_NEWTON_ITERATIONS,
                           tangent=True) -> StepResult:
-    """One implicit step for a batch: x_n (N, 8) or (8,), L (N, 9) or (9,), h > 0, p (n_p,).
+    """One implicit step for a batch: x_n (N, n_x) or (n_x,), L (N, 9) or (9,), h > 0, p (n_p,).
 
     ``kernels``: the generated numpy module, ``Model.casadi_backend()`` (this algorithm on
     them), or ``Model.c_library()`` (the same algorithm fused in C, ``material_point.c``).
@@ -248,15 +278,17 @@ def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_N
     if isinstance(h, bool) or not (np.isfinite(h) and h > 0):
         raise ValueError(f"step size h = {h!r} must be finite and > 0")
     meta = getattr(kernels, "metadata", kernels)
+    layout = state_layout(kernels)
+    n_x = layout.n
     p = check_parameters(p, meta.PARAMETER_NAMES, meta.PARAMETER_BOUNDS)      # InvalidInputError, named
-    if x_n.shape[1:] != (8,):
-        raise InvalidInputError(f"state x_n must have shape (8,) or (N, 8); got {x_n.shape}")
-    bad = _inadmissible(x_n, L, p, meta.PARAMETER_NAMES)
-    if bad.any():                # each point has its own status: the others are computed as if alone
+    if x_n.shape[1:] != (n_x,):
+        raise InvalidInputError(f"state x_n must have shape ({n_x},) or (N, {n_x}); got {x_n.shape}")
+    bad = _inadmissible(layout, x_n, L, p)
+    if (bad != "").any():                # each point has its own status: the others are computed as if alone
         return _with_failed_points(kernels, x_n, L, h, p, tol, max_iterations, tangent, bad)
     if hasattr(kernels, "material_point_step"):     # the generated C library: the fused C step
         return _fused_update(kernels, x_n, L, h, p, tol, max_iterations, tangent)
-    xp, dxp = _predictor(x_n, L, h)
+    xp, dxp = _predictor(layout, x_n, L, h)
     scale = np.abs(xp) + 1e-8
     counters = {"nfev": 0}
 
@@ -264,7 +296,7 @@ def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_N
         f, J, _ = kernels.inelastic_jac(y, L[rows], p)
         counters["nfev"] += 1
         R = y - xp[rows] - h * f
-        return R, np.eye(8)[None] - h * J
+        return R, np.eye(n_x)[None] - h * J
 
     def residual(y, rows):
         counters["nfev"] += 1
@@ -273,14 +305,14 @@ def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_N
     with np.errstate(all="ignore"):
         converged, iterations, y, res, njev = newton(residual_and_jacobian, xp, scale, tol, max_iterations,
                                                      residual=residual)
-        x_new, dproj = _project(y)
+        x_new, dproj = _project(layout, y)
         T, dT_dx = kernels.stress_jac(x_new, p)
     n = x_n.shape[0]
-    dx_dL = np.full((n, 8, 9), np.nan)
+    dx_dL = np.full((n, n_x, 9), np.nan)
     if tangent:
         with np.errstate(all="ignore"):
             f, Jx, JL = kernels.inelastic_jac(y, L, p)
-            A = np.eye(8)[None] - h * Jx
+            A = np.eye(n_x)[None] - h * Jx
             rhs = dxp + h * JL
             dy = np.linalg.solve(A, rhs)
             dx_dL = dproj @ dy
@@ -291,11 +323,10 @@ def material_point_update(kernels, x_n, L, h, p, tol=1e-10, max_iterations=MAX_N
     return StepResult(x_new, T, dx_dL, dT_dL, converged, iterations, res, message, njev, counters["nfev"])
 
 
-def _inadmissible(x_n, L, p, names):
+def _inadmissible(layout, x_n, L, p):
     """Per point: the reason its input cannot be stepped ('' when it can): a non-finite L, or a state
     that ``state_problems`` (the admissibility rule of every checked call) refuses."""
-    phi_J = p[..., names.index("phi_J")] if "phi_J" in names else 1.0
-    why = state_problems(x_n, phi_J)
+    why = state_problems(layout, x_n, p)
     why[(why == "") & ~np.all(np.isfinite(L), axis=1)] = "a non-finite entry in L"
     return why
 
@@ -303,12 +334,13 @@ def _inadmissible(x_n, L, p, names):
 def _with_failed_points(kernels, x_n, L, h, p, tol, max_iterations, tangent, why):
     """The step of the admissible points, NaN and converged = False (with the reason) for the others."""
     bad = why != ""
-    n, good = x_n.shape[0], np.flatnonzero(why == "")
-    out = StepResult(np.full((n, 8), np.nan), np.full((n, 6), np.nan), np.full((n, 8, 9), np.nan),
+    n, n_x, good = x_n.shape[0], x_n.shape[1], np.flatnonzero(why == "")
+    out = StepResult(np.full((n, n_x), np.nan), np.full((n, 6), np.nan), np.full((n, n_x, 9), np.nan),
                      np.full((n, 6, 9), np.nan), np.zeros(n, dtype=bool), np.zeros(n, dtype=int),
                      np.full(n, np.nan), "", 0, 0)
     if good.size:
-        r = material_point_update(kernels, x_n[good], L[good], h, p, tol, max_iterations, tangent)
+        r = material_point_update(kernels, x_n[good], L[good], h, p[good] if p.ndim == 2 else p, tol,
+                                  max_iterations, tangent)
         for name in ("x", "stress", "dx_dL", "dT_dL", "converged", "iterations", "residual"):
             getattr(out, name)[good] = getattr(r, name)
         out.njev, out.nfev = r.njev, r.nfev

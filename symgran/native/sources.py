@@ -4,8 +4,10 @@ Two kinds of library, each one C text:
 
 * a model's library, ``<model>_lib``: the generated kernels (``generated/<model>_c.c``), the fused
   implicit step (``dense_lu.c``, ``material_point.c``) and the CasADi external wrappers
-  (``casadi_external.c``), joined by the defines that name the model's kernels, and the sha256 of
-  the kernels' text, so that a library is used only for the text it was built from;
+  (``casadi_external.c``), joined by the defines that name the model's kernels and give its shape
+  (``state_defines``: SG_NP, SG_NX, where its volumetric scalars and its tensor sit, read from the
+  generated metadata ``STATE_GROUPS``), and the sha256 of all that text, so that a library is used
+  only for the text it was built from (the model's and symgran's own C);
 * the CSV formatter, ``shortest_decimal``: Ryu's power-of-5 tables, computed exactly here, and
   ``shortest_decimal.c``.
 
@@ -21,8 +23,8 @@ import hashlib
 import importlib.machinery
 from pathlib import Path
 
-__all__ = ["CSV_STEM", "csv_formatter_text", "installed_library", "kernels_digest", "model_library_stem",
-           "model_library_text", "parameter_count"]
+__all__ = ["CSV_STEM", "csv_formatter_text", "installed_library", "model_library_digest", "model_library_stem",
+           "model_library_text", "parameter_count", "state_defines", "state_groups"]
 
 HERE = Path(__file__).resolve().parent
 CSV_STEM = "shortest_decimal"
@@ -32,20 +34,27 @@ def model_library_stem(model_name: str) -> str:
     return f"{model_name}_lib"
 
 
-def kernels_digest(kernels_text: str) -> str:
-    """sha256 of a generated C text, which a model's library carries as ``<model>_kernels_sha256``."""
-    return hashlib.sha256(kernels_text.encode()).hexdigest()
+def state_defines(n_p: int, groups) -> str:
+    """The defines by which the fused step and the externals read a model's shape: SG_NP parameters,
+    SG_NX states, SG_NVOL volumetric scalars at the indices SG_VOL_INDEX (elastic rate x tr L, as
+    (6)), and SG_TENSOR, the index of the unimodular tensor's first component (as (9); -1 without
+    one).  ``groups``: the generated ``STATE_GROUPS``."""
+    n_x = sum(6 if g["kind"] == "unimodular_tensor" else 1 for g in groups)
+    vol = [int(g["index"]) for g in groups if g["kind"] == "scalar" and g["kinematics"] == "volumetric"]
+    tensor = [int(g["index"]) for g in groups if g["kind"] == "unimodular_tensor"]
+    return (f"\n#define SG_NP {int(n_p)}\n#define SG_NX {n_x}\n#define SG_NVOL {len(vol)}\n"
+            f"#define SG_VOL_INDEX {{{', '.join(map(str, vol or [-1]))}}}\n"
+            f"#define SG_TENSOR {tensor[0] if tensor else -1}\n")
 
 
-def model_library_text(model_name: str, kernels_text: str, n_p: int) -> str:
-    """One translation unit: the kernels, then the fused step and the externals on them."""
+def _model_library_body(model_name: str, kernels_text: str, n_p: int, groups) -> str:
     m = model_name
     return (kernels_text
-            + f'\nconst char {m}_kernels_sha256[] = "{kernels_digest(kernels_text)}";\n'
             + f"\n#define SG_INELASTIC_JAC {m}_inelastic_jac\n#define SG_RATE_PARTS {m}_rate_parts\n"
               f"#define SG_STRESS_JAC {m}_stress_jac\n#define SG_STEP_NAME {m}_material_point_step\n"
+            + state_defines(n_p, groups)
             + (HERE / "dense_lu.c").read_text() + (HERE / "material_point.c").read_text()
-            + f"\n#define SG_NP {int(n_p)}\n#define SG_EXT(name) {m}_##name\n#define SG_RHS {m}_rhs\n"
+            + f"\n#define SG_EXT(name) {m}_##name\n#define SG_RHS {m}_rhs\n"
               f"#define SG_RHS_JAC {m}_rhs_jac\n#define SG_RHS_JAC_P {m}_rhs_jac_p\n"
               f"#define SG_STRESS {m}_stress\n#define SG_STRESS_JAC_P {m}_stress_jac_p\n"
               f"#define SG_STRESS_RATE {m}_stress_rate\n#define SG_STRESS_RATE_JAC {m}_stress_rate_jac\n"
@@ -53,13 +62,37 @@ def model_library_text(model_name: str, kernels_text: str, n_p: int) -> str:
             + (HERE / "casadi_external.c").read_text())
 
 
-def parameter_count(numpy_module: Path) -> int:
-    """len(PARAMETER_NAMES) of a generated numpy module, read without importing it."""
+def model_library_digest(model_name: str, kernels_text: str, n_p: int, groups) -> str:
+    """sha256 of a model library's C text (all of it but this record), which the library carries as
+    ``<model>_library_sha256``."""
+    return hashlib.sha256(_model_library_body(model_name, kernels_text, n_p, groups).encode()).hexdigest()
+
+
+def model_library_text(model_name: str, kernels_text: str, n_p: int, groups) -> str:
+    """One translation unit: the kernels, the model's shape, then the fused step and the externals on
+    them, and the sha256 of that text.  ``groups``: the generated ``STATE_GROUPS``."""
+    body = _model_library_body(model_name, kernels_text, n_p, groups)
+    digest = hashlib.sha256(body.encode()).hexdigest()
+    return body + f'\nconst char {model_name}_library_sha256[] = "{digest}";\n'
+
+
+def _literal(numpy_module: Path, name: str):
+    """The literal value of ``name`` in a generated numpy module, read without importing it."""
     tree = ast.parse(Path(numpy_module).read_text())
     for node in tree.body:
-        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "PARAMETER_NAMES" for t in node.targets):
-            return len(ast.literal_eval(node.value))
-    raise ValueError(f"{numpy_module}: no PARAMETER_NAMES")
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == name for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise ValueError(f"{numpy_module}: no {name}")
+
+
+def parameter_count(numpy_module: Path) -> int:
+    """len(PARAMETER_NAMES) of a generated numpy module, read without importing it."""
+    return len(_literal(numpy_module, "PARAMETER_NAMES"))
+
+
+def state_groups(numpy_module: Path) -> tuple:
+    """STATE_GROUPS of a generated numpy module, read without importing it."""
+    return tuple(_literal(numpy_module, "STATE_GROUPS"))
 
 
 def _split(value):

@@ -1,29 +1,39 @@
-"""One PNG per path run: stresses, solid fraction, volume and the freed or prescribed rates against time."""
+"""One PNG per path run: the panels the model's derivation declares (``PLOTS``) against time."""
 from __future__ import annotations
 
-__all__ = ["plot_trajectory"]
+__all__ = ["plot_trajectory", "default_plots"]
 
 
-def plot_trajectory(traj, png, title=""):
+def default_plots(model) -> tuple:
+    """Panels for a model that declares none: the stress and p, one per scalar state, and L."""
+    scalars = tuple((g["name"], (g["name"],)) for g in model.layout.scalars)
+    return (("stress [Pa]", ("T11", "T22", "T33", "T12", "p")), *scalars,
+            ("velocity gradient [1/s]", ("L11", "L22", "L33", "L12")))
+
+
+def plot_trajectory(traj, png, title="", plots=None):
+    """``plots``: (ylabel, column names) per panel; default the model's ``PLOTS``
+    (``default_plots`` when it declares none)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    c = traj.columns
-    f, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    for name in ("T11", "T22", "T33", "T12", "p"):
-        ax[0, 0].plot(traj.t, c[name], label=name)
-    ax[0, 0].set(ylabel="stress [Pa]")
-    ax[0, 1].plot(traj.t, c["phi_s"], label="phi_s")
-    ax[0, 1].plot(traj.t, c["phi_c"], "--", label="phi_c")
-    ax[0, 1].set(ylabel="solid fraction")
-    ax[1, 0].plot(traj.t, traj.J, label="J = det F")
-    ax[1, 0].plot(traj.t, c["J_se"], label="J_se")
-    ax[1, 0].set(xlabel="t [s]", ylabel="volume ratio")
-    for name in ("L11", "L22", "L33", "L12"):
-        ax[1, 1].plot(traj.t, c[name], label=name)
-    ax[1, 1].set(xlabel="t [s]", ylabel="velocity gradient [1/s]")
-    for a in ax.ravel():
+    if plots is None:
+        plots = tuple(traj.model.numpy.PLOTS) or default_plots(traj.model)
+    ncols = 2 if len(plots) > 1 else 1
+    nrows = -(-len(plots) // ncols)
+    f, ax = plt.subplots(nrows, ncols, figsize=(5 * ncols, 3.5 * nrows), sharex=True, squeeze=False)
+    axes = ax.ravel()
+    for a, (ylabel, names) in zip(axes, plots):
+        for name in names:
+            a.plot(traj.t, traj.columns[name], label=name)
+        a.set(ylabel=ylabel)
         a.legend(fontsize=8)
+    for a in axes[len(plots):]:
+        a.set_visible(False)
+    for k, a in enumerate(axes[:len(plots)]):
+        if k + ncols >= len(plots):              # the lowest panel of its column
+            a.set(xlabel="t [s]")
+            a.xaxis.set_tick_params(labelbottom=True)
     f.suptitle(title)
     f.tight_layout()
     from ..runtime.atomic import atomic_path

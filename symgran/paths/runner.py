@@ -21,17 +21,16 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..calibrate import table5_state
 from ..drivers import PathError, StrainStep, Trajectory
 from ..drivers.coupling import sliding_block
 from ..drivers.mixed import run_mixed_path
 from ..drivers.rates import FreeDirections
 from ..drivers.implicit_engine import run_implicit_step
-from ..drivers.strain_path import StrainSegments, partial_trajectory, state_violation
+from ..drivers.strain_path import StrainSegments, mass_of, partial_trajectory, state_violation
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .progress import Progress
-from .spec import ENGINE_NAMES, INITIAL_KEYS, L_NAMES, Expression, Path, PathSpecError, Repeat, Table
+from .spec import ENGINE_NAMES, L_NAMES, Expression, Path, PathSpecError, Repeat, Table
 
 __all__ = ["ENGINES", "DEFAULT_ENGINE", "PathResult", "run_path", "initial_state"]
 
@@ -47,37 +46,21 @@ class PathResult:
     notes: list = field(default_factory=list)     # e.g. an `until` not reached within its duration
 
 
-def initial_state(model: Model, P, initial: dict, source=""):
-    """The [initial] table: a named state, or components (b33 from det Be = 1 when omitted)."""
+def initial_state(model: Model, P, initial: dict | None, source=""):
+    """The [initial] table, read by the model's layout (``StateLayout.initial_state``): a named
+    state, or components (a tensor's 33 component from det = 1 when omitted); None: the model's
+    first named state, else each state's declared initial value.  Checked admissible at P."""
     where = f"{source}: initial" if source else "initial"
-    unknown = sorted(set(initial) - INITIAL_KEYS)
-    if unknown:
-        raise PathSpecError(f"{where}: unknown key {unknown[0]!r}; known: {', '.join(sorted(INITIAL_KEYS))}")
-    if "state" in initial:
-        others = set(initial) - {"state"}
-        if others:
-            raise PathSpecError(f"{where}: give either state = ... or components, not both ({', '.join(others)})")
-        named = {"table5": lambda: table5_state(), "table5_mirrored": lambda: table5_state(mirror=True)}
-        if initial["state"] not in named:
-            raise PathSpecError(f"{where}.state: unknown state {initial['state']!r}; known: {', '.join(named)}")
-        x = named[initial["state"]]()
-    else:
-        if "J_se" in initial and "eps_v" in initial:
-            raise PathSpecError(f"{where}: give J_se or eps_v, not both")
-        if "phi_s" not in initial:
-            raise PathSpecError(f"{where}: needs phi_s (or state = \"table5\")")
-        J_se = initial.get("J_se", 1.0 - initial.get("eps_v", 0.0))
-        b = {k: float(initial.get(k, 1.0 if k in ("b11", "b22") else 0.0)) for k in ("b11", "b22", "b12", "b13", "b23")}
-        B = np.array([[b["b11"], b["b12"], b["b13"]], [b["b12"], b["b22"], b["b23"]], [b["b13"], b["b23"], 0.0]])
-        if "b33" in initial:
-            b33 = float(initial["b33"])
-        else:   # det B = b33 (b11 b22 - b12^2) + (terms without b33) = 1
-            minor = b["b11"] * b["b22"] - b["b12"] ** 2
-            rest = np.linalg.det(B)
-            b33 = (1.0 - rest) / minor
-        x = np.array([J_se, b["b11"], b["b22"], b33, b["b12"], b["b13"], b["b23"], initial["phi_s"]], dtype=float)
+    layout = model.layout
+    if initial is None:
+        initial = {"state": next(iter(layout.named_states))} if layout.named_states else {}
     try:
-        return np.asarray(model.check_state(x, P), dtype=float).reshape(8)
+        x = layout.initial_state(initial)
+    except (ValueError, TypeError) as exc:
+        key = ".state" if "state" in initial and len(initial) == 1 else ""
+        raise PathSpecError(f"{where}{key}: {exc}") from exc
+    try:
+        return np.asarray(model.check_state(x, P), dtype=float).reshape(model.n_x)
     except InvalidInputError as exc:
         raise PathSpecError(f"{where}: {exc}") from exc
 
@@ -183,7 +166,8 @@ class _Run:
         self.state = self.strain.initial(np.asarray(x0, dtype=float))          # x, J, gamma (, u, u', dissipated)
         self.t = 0.0
         self.T, self.X, self.L, self.S, self.C = [np.array([0.0])], [self.state[None]], [], [np.array([0])], []
-        self.mass0 = self.state[7] * self.state[8] / self.state[0]      # phi_s J / J_se at the start
+        n = model.n_x
+        self.mass0 = float(mass_of(model, self.state[:n], self.state[n], P))      # rho J at the start
         self.cycles = ()              # the cycle numbers of the repeats being run, outermost first
         self.number = -1              # the number of the step being run, in the order the steps run
         self.notes = []
@@ -194,11 +178,12 @@ class _Run:
     def _append(self, t, X, L, label):
         if not self.L:        # the path's first row: L at its start, from the first piece
             self.L.append(np.asarray(self._L_start, dtype=float).reshape(1, 9))
-        bad = state_violation(X, self.mass0)
+        bad = state_violation(self.model, X, self.mass0, self.P)
         if bad is not None:   # nothing past the first row that breaks the state's invariants is kept
             k, what = bad
             self.bar.close()
-            raise PathError(f"{label}: {what} at t = {float(t[k])!r} s, state {X[k, :8].tolist()}; the integrator "
+            state = X[k, :self.model.n_x].tolist()
+            raise PathError(f"{label}: {what} at t = {float(t[k])!r} s, state {state}; the integrator "
                             f"no longer holds the state (a tighter rtol may)",
                             self.trajectory((t[:k], X[:k], L[:k])))
         self.T.append(t)
@@ -244,7 +229,8 @@ class _Run:
         if unknown:
             raise PathSpecError(f"{self.path.where_of(index, chain)('until')}: until.steady_cycle.{unknown[0]}: not "
                                 f"a state of model {self.model.name!r}; its states: {', '.join(self.model.state_names)}")
-        previous = self.state[:8].copy()
+        n = self.model.n_x
+        previous = self.state[:n].copy()
         start = self.state.copy()
         for cycle in range(1, rep.count + 1):
             self.cycles = self.cycles + (cycle,)
@@ -255,7 +241,7 @@ class _Run:
                 self.cycles = self.cycles[:-1]
             if rep.until and self._cycle_ends_repeat(rep, previous, start):
                 return
-            previous = self.state[:8].copy()
+            previous = self.state[:n].copy()
         if rep.until:
             self.notes.append(f"{self.path.where_of(index, chain, self.cycles)(None)}: until {rep.until} was not "
                               f"reached in {rep.count} cycles")
@@ -276,7 +262,8 @@ class _Run:
 
     def _value(self, column, state):
         """A CSV column at one full state (at the L of the last row)."""
-        names = {"J": 8, "gamma": 9, **{n: k for k, n in enumerate(self.model.state_names)}}
+        n = self.model.n_x
+        names = {"J": n, "gamma": n + 1, **{name: k for k, name in enumerate(self.model.state_names)}}
         if column in names:
             return float(state[names[column]])
         if column == "t":
@@ -294,7 +281,7 @@ class _Run:
         while todo:
             a, b, pieces_L, depth = todo.pop(0)
             t_a, t_b = t_step + a, t_step + b
-            _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[8]), label)
+            _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[self.model.n_x]), label)
             if step.samples is not None:
                 n_out = max(1, int(round(step.samples * (b - a) / step.duration)))
             elif samples_per_s is not None:
@@ -353,7 +340,7 @@ class _Run:
             X, L, exc = self.strain.advance_keeping(self.state, sub, t_a, n_out)
             if exc is not None:       # the outputs reached before the failure are kept
                 last_t, last = (float(grid[len(X) - 1]), X[-1]) if len(X) else (t_a, self.state)
-                err = PathError(f"integration failed after t = {last_t!r}, state {last[:8].tolist()}: "
+                err = PathError(f"integration failed after t = {last_t!r}, state {last[:model.n_x].tolist()}: "
                                 f"{str(exc).splitlines()[0]}", None)
                 err.rows = (grid[:len(X)], X, L)
                 raise err from exc
@@ -362,12 +349,13 @@ class _Run:
         fd = FreeDirections.for_held(names, model.stress_names,
                                      [step.free[h] for h in names] if step.free else None) if names else None
         targets = None
-        x = self.state[:8]
+        n = model.n_x
+        x = self.state[:n]
         if names:
             values0 = fd.weights @ np.asarray(model.numpy.stress(x, P))
             targets = {h: (lambda tg, v0: (lambda ts: ca.SX(0.0) + tg.target(v0, ts, t_step, step.duration)))(
                 step.held[h], float(values0[k])) for k, h in enumerate(names)}
-        kw = dict(p=P, atol=path.atol, samples=n_out, t0=t_a, J0=float(self.state[8]), gamma0=float(self.state[9]))
+        kw = dict(p=P, atol=path.atol, samples=n_out, t0=t_a, J0=float(self.state[n]), gamma0=float(self.state[n + 1]))
         if path.rtol is not None:
             kw["rtol"] = path.rtol
         try:
@@ -408,6 +396,7 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
             model = Model(path.model)
         except InvalidInputError as exc:
             raise PathSpecError(f"{path.at(None, 'model')}: model {path.model!r}: {exc}") from exc
+    path.validate(model=model)            # what depends on the model: [initial] keys, `until` quantities
     P = _parameters(model, path)
     x = initial_state(model, P, path.initial, path.source)
     bar = progress if progress is not None else Progress(sum(s.duration for s in path.steps))

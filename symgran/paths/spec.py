@@ -25,7 +25,10 @@ repeat are the same objects in every cycle, so reading, checking and building
 cost what one cycle costs.
 
 Every check here raises :class:`PathSpecError`, naming the step (the repeat and
-its cycle), the key and, for a TOML file, the line.
+its cycle), the key and, for a TOML file, the line.  What depends on the model --
+the keys of [initial] and the quantities ``until`` may name -- is checked when
+the path is validated with its model (``Path.validate(model=...)``, as
+``run_path`` does): they come from the model's metadata.
 """
 from __future__ import annotations
 
@@ -34,21 +37,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..drivers.rates import STRESS_INDEX, FreeDirections
+from ..drivers.strain_path import csv_columns
 from ..runtime.validate import InvalidInputError
 from .expressions import ExpressionError, compile_expression
 from .positions import Positions
 
 __all__ = ["PathSpecError", "Constant", "Ramp", "Table", "Expression", "Hold", "RampTo", "Rate", "Step", "Repeat",
-           "Block", "Path", "L_NAMES", "SPIN_NAMES", "HELD_NAMES", "MAX_REPEAT_DEPTH"]
+           "Block", "Path", "L_NAMES", "SPIN_NAMES", "HELD_NAMES", "MAX_REPEAT_DEPTH", "until_columns"]
 
 L_NAMES = tuple(f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 SPIN_NAMES = ("W12", "W13", "W23")
 HELD_NAMES = tuple(STRESS_INDEX) + ("p",)
-INITIAL_KEYS = frozenset({"state", "J_se", "eps_v", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s"})
 MAX_REPEAT_DEPTH = 2          # a repeat, and one more inside it
 MAX_SAMPLES = 10_000_000      # output points of a path: about 3 GB of rows; more is surely a typo
-UNTIL_COLUMNS = ("t", "gamma", "J", "T11", "T22", "T33", "T12", "T13", "T23", "p", "J_se", "phi_s", "phi_c",
-                 "eps_v", "kappa", "b11", "b22", "b33", "b12", "b13", "b23")
+
+
+def until_columns(model) -> tuple:
+    """The quantities an ``until`` may name on ``model``: its CSV columns and its other outputs."""
+    return tuple(dict.fromkeys([*csv_columns(model), *model.output_names]))
 
 
 class PathSpecError(InvalidInputError):
@@ -199,8 +205,10 @@ class Step:
     label: str = ""
     samples: int | None = None                     # output points in this step (None: its share of the path's)
 
-    def validate(self, where, block=None):
-        """``where(key)`` returns the prefix naming the step (and the key's line in a TOML file)."""
+    def validate(self, where, block=None, columns=None):
+        """``where(key)`` returns the prefix naming the step (and the key's line in a TOML file);
+        ``columns``: the quantities ``until`` may name (``until_columns`` of the model; None: not
+        checked yet)."""
         if isinstance(self.duration, bool) or not (isinstance(self.duration, (int, float))
                                                    and np.isfinite(self.duration) and self.duration > 0):
             raise PathSpecError(f"{where('duration')}: needs a duration > 0 in s (with `until`, the longest it "
@@ -251,9 +259,9 @@ class Step:
                 if not (isinstance(value, (int, float)) and value > 0):
                     raise PathSpecError(f"{where('until')}: until.steady is a tolerance in 1/s and must be > 0; "
                                         f"got {value!r}")
-            elif key not in UNTIL_COLUMNS:
+            elif columns is not None and key not in columns:
                 raise PathSpecError(f"{where('until')}: until.{key}: unknown quantity; use one of "
-                                    f"{', '.join(UNTIL_COLUMNS)} or steady")
+                                    f"{', '.join(columns)} or steady")
             elif not is_number(value) or not np.isfinite(value):
                 raise PathSpecError(f"{where('until')}: until.{key} must be a finite number; got {value!r}")
 
@@ -312,7 +320,7 @@ class Repeat:
 
     ``until``: ``{"steady_cycle": tol}`` ends the repetition after the first cycle whose end
     state differs from the previous cycle's end by at most ``tol`` in every state component
-    (``{"steady_cycle": {"phi_s": tol}}``: in the components named); ``{column: value}`` ends it
+    (``{"steady_cycle": {state_name: tol, ...}}``: in the states named); ``{column: value}`` ends it
     after the first cycle at whose end the column has reached the value.  ``samples``: output
     points per cycle, spread over its steps by duration (at least one each).
     """
@@ -332,8 +340,9 @@ class Repeat:
     def cycle_duration(self):
         return sum(s.duration for s in self.steps)
 
-    def validate(self, where, block=None, depth=1, inner_where=None):
-        """``where(key)`` names this repeat; ``inner_where(k)`` gives the ``where`` of its k-th step."""
+    def validate(self, where, block=None, depth=1, inner_where=None, columns=None):
+        """``where(key)`` names this repeat; ``inner_where(k)`` gives the ``where`` of its k-th step;
+        ``columns`` as for ``Step.validate``."""
         if depth > MAX_REPEAT_DEPTH:
             raise PathSpecError(f"{where(None)}: repeats nest only {MAX_REPEAT_DEPTH - 1} level deep")
         if isinstance(self.count, bool) or not isinstance(self.count, int) or self.count < 1:
@@ -352,17 +361,17 @@ class Repeat:
                     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0:
                         raise PathSpecError(f"{where('until')}: until.steady_cycle is a tolerance > 0 (or a table "
                                             f"of them by state); got {tol!r}")
-            elif key not in UNTIL_COLUMNS:
+            elif columns is not None and key not in columns:
                 raise PathSpecError(f"{where('until')}: until.{key}: unknown quantity; use one of "
-                                    f"{', '.join(UNTIL_COLUMNS)} or steady_cycle")
+                                    f"{', '.join(columns)} or steady_cycle")
             elif isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
                 raise PathSpecError(f"{where('until')}: until.{key} must be a finite number; got {value!r}")
         for k, step in enumerate(self.steps):
             w = inner_where(k)
             if isinstance(step, Repeat):
-                step.validate(w, block, depth + 1, lambda j, k=k: inner_where(k, j))
+                step.validate(w, block, depth + 1, lambda j, k=k: inner_where(k, j), columns)
             elif isinstance(step, Step):
-                step.validate(w, block)
+                step.validate(w, block, columns)
             else:
                 raise PathSpecError(f"{w(None)}: a repeat holds Step or Repeat objects; got {type(step).__name__}")
 
@@ -375,7 +384,7 @@ class Path:
     steps: list
     model: str = "granular"
     parameters: dict = field(default_factory=dict)
-    initial: dict = field(default_factory=lambda: {"state": "table5"})
+    initial: dict | None = None                      # None: the model's first named state (runner.initial_state)
     block: Block | None = None
     samples: int = 4000
     rtol: float | None = None
@@ -392,7 +401,9 @@ class Path:
         line = self.positions.section_line(section, key) if self.positions is not None else None
         return f"{self.source}:{line}" if line else (self.source or "path")
 
-    def validate(self, lines=None):
+    def validate(self, lines=None, model=None):
+        """Check the path; with ``model``, also what depends on it (the keys of [initial], the
+        quantities of ``until``)."""
         if lines is not None or (self.positions is None and self.lines):
             self.positions = Positions(lines if lines is not None else self.lines)
         if not self.steps:
@@ -412,6 +423,8 @@ class Path:
         if not (is_number(self.atol) and np.isfinite(self.atol) and self.atol > 0):
             raise PathSpecError(f"{self.at(None, 'atol')}: atol must be > 0 and finite; got {self.atol!r}")
         for name, table in (("parameters", self.parameters), ("initial", self.initial)):
+            if name == "initial" and table is None:
+                continue
             if not isinstance(table, dict):
                 raise PathSpecError(f"{self.at(None, name)}: [{name}] must be a table; got {table!r}")
             for key, value in table.items():
@@ -425,16 +438,28 @@ class Path:
                 finite_number(value, f"{self.at('block', key)}: block.{key}")
                 if key in ("H", "rho_b") and not value > 0:
                     raise PathSpecError(f"{self.at('block', key)}: block.{key} must be > 0; got {value!r}")
+        columns = None
+        if model is not None:
+            self._check_initial_keys(model)
+            columns = until_columns(model)
         for n, step in enumerate(self.steps):
             w = self.where_of((n,), (step,))
             if isinstance(step, Repeat):
                 step.validate(w, self.block, 1, lambda *k, n=n, step=step: self.where_of(
-                    (n, *k), _chain(step, k)))
+                    (n, *k), _chain(step, k)), columns)
             elif isinstance(step, Step):
-                step.validate(w, self.block)
+                step.validate(w, self.block, columns)
             else:
                 raise PathSpecError(f"{w(None)}: a path holds Step or Repeat objects; got {type(step).__name__}")
         return self
+
+    def _check_initial_keys(self, model):
+        """[initial] names a named state or the model's states (and their aliases)."""
+        known = model.layout.initial_keys()
+        for key in self.initial or {}:
+            if key not in known:
+                raise PathSpecError(f"{self.at('initial', key)}: unknown key initial.{key}; known: "
+                                    f"{', '.join(sorted(known))}")
 
     def where_of(self, index, chain, cycles=()):
         """``where(key)`` for the step at ``index`` (an index path; ``chain`` its step and the repeats

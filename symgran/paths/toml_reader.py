@@ -15,7 +15,7 @@ except ModuleNotFoundError:      # Python 3.10
     import tomli as tomllib
 
 from .positions import Positions
-from .spec import (HELD_NAMES, INITIAL_KEYS, L_NAMES, MAX_REPEAT_DEPTH, SPIN_NAMES, Block, Constant, Expression,
+from .spec import (HELD_NAMES, L_NAMES, MAX_REPEAT_DEPTH, SPIN_NAMES, Block, Constant, Expression,
                    Hold, Path, PathSpecError, Ramp, RampTo, Rate, Repeat, Step, Table, where)
 
 __all__ = ["read_path", "parse_path"]
@@ -160,12 +160,13 @@ def parse_path(text: str, source: str = "<path>") -> Path:
         if key not in TOP_KEYS:
             raise PathSpecError(f"{_at(source, positions, None, key)}: unknown key {key!r}; known: "
                                 f"{', '.join(sorted(TOP_KEYS))}")
-    for section, known in (("initial", INITIAL_KEYS), ("block", BLOCK_KEYS)):
+    # the keys of [initial] are the model's: checked when the path runs (Path.validate(model=...))
+    for section, known in (("initial", None), ("block", BLOCK_KEYS)):
         table = data.get(section, {})
         if not isinstance(table, dict):
             raise PathSpecError(f"{_at(source, positions, None, section)}: [{section}] must be a table")
         for key in table:
-            if key not in known:
+            if known is not None and key not in known:
                 raise PathSpecError(f"{_at(source, positions, section, key)}: unknown key {section}.{key}; known: "
                                     f"{', '.join(sorted(known))}")
     raw_steps = data.get("step", [])
@@ -180,7 +181,7 @@ def parse_path(text: str, source: str = "<path>") -> Path:
                 raise PathSpecError(f"{_at(source, positions, 'block', None)}: [block] needs {key}")
         block = Block(**{k: _number(v, f"{_at(source, positions, 'block', k)}: block.{k}") for k, v in b.items()})
     path = Path(steps=steps, model=data.get("model", "granular"), parameters=data.get("parameters", {}),
-                initial=data.get("initial", {"state": "table5"}), block=block,
+                initial=data.get("initial"), block=block,
                 samples=data.get("samples", 4000), rtol=data.get("rtol"), atol=data.get("atol", 1e-12),
                 substeps=data.get("substeps", 10), engine=data.get("engine"),
                 title=data.get("title", ""), source=source, lines=lines, positions=positions)

@@ -40,6 +40,8 @@ class CasadiBackend:
         self._f = chosen
         self._maps = {}
         self.metadata = model.numpy        # names, units and bounds, as the generated module holds them
+        self.layout = model.layout         # the state's groups (runtime.layout), as the metadata declares them
+        self.n_x = model.n_x
 
     def _call(self, name, *args):
         """Evaluate ``name`` on batch-first arrays; the last argument (parameters) is shared."""

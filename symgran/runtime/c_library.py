@@ -5,7 +5,8 @@ kernels, the fused implicit step and the CasADi externals): the one the package
 build compiled beside the generated modules, or, for a model in a user folder
 or one regenerated since the install, the same text compiled into the cache
 (``runtime.compile``) before its first computation.  It checks that the
-library's source hash is the numpy module's (a stale C file is refused),
+library's source hash is the numpy module's (a stale C file is refused), and that a library
+built at install holds the very C text it would be built from now (else it is compiled again),
 and offers the numpy module's functions with the same batch-first
 signatures: ``rhs``, ``rate_parts``, ``inelastic_jac``, ``rhs_jac``,
 ``rhs_jac_p``, ``stress``, ``stress_jac``, ``stress_jac_p``, ``stress_rate``, ``stress_rate_jac``,
@@ -17,8 +18,8 @@ chunks that run concurrently (ctypes releases the GIL).  Parameters may be
 one vector for all points or one per point.
 
 Like the numpy module, these are unchecked kernels: ``Model``'s checked
-calls validate states and parameters.  Shapes are checked here, because C
-would read past a short array.
+calls validate states and parameters.  Shapes are checked here (n_x states, from the model's
+layout), because C would read past a short array.
 """
 from __future__ import annotations
 
@@ -31,7 +32,6 @@ import numpy as np
 
 __all__ = ["CLibrary", "c_source_path"]
 
-_WIDTH = {"x": 8, "L": 9}
 _MIN_CHUNK = 2048  # points per thread below which splitting costs more than it saves
 
 
@@ -40,15 +40,20 @@ def c_source_path(model) -> Path:
 
 
 def _text_of(lib, model_name, what):
-    return (ctypes.c_char * 65).in_dll(lib, f"{model_name}_{what}").value.decode()
+    """The 64-character text ``<model>_<what>`` of a library ('' when it has none: an older build)."""
+    try:
+        return (ctypes.c_char * 65).in_dll(lib, f"{model_name}_{what}").value.decode()
+    except ValueError:
+        return ""
 
 
 def _model_library(model, src: Path, compiler):
     """(path, handle) of the model's library: the one built at install when it was built from this
     very C text, else the text compiled into the cache now (said, when an installed one is older)."""
     from .compile import CompileError, compile_source, load_library
-    from ..native.sources import installed_library, kernels_digest, model_library_stem, model_library_text
+    from ..native.sources import installed_library, model_library_digest, model_library_stem, model_library_text
     stem, text = model_library_stem(model.name), src.read_text()
+    n_p, groups = len(model.parameter_names), model.layout.groups
     installed = installed_library(src.parent, stem) if compiler is None else None
     if installed is not None:
         try:
@@ -58,14 +63,15 @@ def _model_library(model, src: Path, compiler):
                           stacklevel=4)
             installed = None
     if installed is not None:
-        if _text_of(lib, model.name, "kernels_sha256") == kernels_digest(text):
+        if _text_of(lib, model.name, "library_sha256") == model_library_digest(model.name, text, n_p, groups):
             return installed, lib
         built = _text_of(lib, model.name, "source_hash")
         why = (f"from source {built[:12]}..., {src.name} is now from {model.numpy.SOURCE_HASH[:12]}..."
-               if built != model.numpy.SOURCE_HASH else f"from another text of {src.name} (edited by hand?)")
+               if built != model.numpy.SOURCE_HASH else
+               f"from another text of {src.name} (edited by hand?) or of symgran's own C (symgran/native)")
         warnings.warn(f"symgran: {installed.name} was built at install {why}; compiling {src.name} into the cache "
                       f"(`pip install -e .` builds it in)", RuntimeWarning, stacklevel=4)
-    path = compile_source(model_library_text(model.name, text, len(model.parameter_names)), stem, compiler)
+    path = compile_source(model_library_text(model.name, text, n_p, groups), stem, compiler)
     lib = load_library(path)
     built = _text_of(lib, model.name, "source_hash")
     if built != model.numpy.SOURCE_HASH:
@@ -87,6 +93,9 @@ class CLibrary:
             raise ValueError(f"threads = {threads!r}: must be an integer >= 1")
         self.threads = int(threads)
         self.n_p = len(model.parameter_names)
+        self.layout = model.layout         # the state's groups (runtime.layout), as the metadata declares them
+        self.n_x = model.n_x
+        self._width = {"x": self.n_x, "L": 9}
         self.kind = "generated C"
         self.metadata = model.numpy        # names, units and bounds, as the generated module holds them
         self._signatures = model.numpy.C_SIGNATURES
@@ -111,7 +120,7 @@ class CLibrary:
         flat, batches = [], []
         for a, arr in zip(args, arrays):
             arr = np.asarray(arr, dtype=float)
-            w = _WIDTH.get(a, self.n_p)
+            w = self._width.get(a, self.n_p)
             if arr.ndim == 0 or arr.shape[-1] != w:
                 raise ValueError(f"{name}: argument {a} has shape {arr.shape}; its last axis must have length {w}")
             flat.append(arr)
@@ -188,7 +197,7 @@ class CLibrary:
         return self._step
 
     def material_point_step(self, x_n, L, h, p, tol, max_iterations, tangent):
-        """The fused C step for x_n (n, 8), L (n, 9): x, T, dx/dL, dT/dL, residual, status (n, 4).
+        """The fused C step for x_n (n, n_x), L (n, 9): x, T, dx/dL, dT/dL, residual, status (n, 4).
 
         status columns: converged, Newton iterations, Jacobian and residual evaluations.
         """
@@ -196,15 +205,15 @@ class CLibrary:
         x_n = np.ascontiguousarray(x_n, dtype=float)
         L = np.ascontiguousarray(L, dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
-        n = x_n.shape[0]
-        if x_n.shape != (n, 8) or L.shape != (n, 9) or p.shape[-1] != self.n_p or p.ndim > 2 or (
+        n, n_x = x_n.shape[0], self.n_x
+        if x_n.shape != (n, n_x) or L.shape != (n, 9) or p.shape[-1] != self.n_p or p.ndim > 2 or (
                 p.ndim == 2 and p.shape[0] != n):
-            raise ValueError(f"material_point_step: x {x_n.shape}, L {L.shape}, p {p.shape}; expected (n, 8), "
+            raise ValueError(f"material_point_step: x {x_n.shape}, L {L.shape}, p {p.shape}; expected (n, {n_x}), "
                              f"(n, 9) and ({self.n_p},) or (n, {self.n_p})")
         p_stride = 0 if p.ndim == 1 else self.n_p
         # one buffer for the double outputs (a small batch pays for one allocation, not five), each
         # output a contiguous (n, width) block of it, so that threads write their rows in place
-        widths = (8, 6, 72, 54, 1)
+        widths = (n_x, 6, 9 * n_x, 54, 1)         # x, T, dx/dL, dT/dL, residual
         buf = np.empty(n * sum(widths))
         status = np.zeros((n, 4), dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
         offsets = np.cumsum((0,) + widths[:-1])
@@ -214,8 +223,8 @@ class CLibrary:
 
         def run(start, stop):
             ptr = [base + 8 * (n * int(o) + start * w) for o, w in zip(offsets, widths)]
-            fn(stop - start, xb + 64 * start, Lb + 72 * start, float(h), pb + (8 * start * self.n_p if p_stride else 0),
-               p_stride, float(tol), int(max_iterations), int(bool(tangent)), *ptr[:4],
+            fn(stop - start, xb + 8 * n_x * start, Lb + 8 * 9 * start, float(h),
+               pb + (8 * start * self.n_p if p_stride else 0), p_stride, float(tol), int(max_iterations), int(bool(tangent)), *ptr[:4],
                sbase + status.itemsize * 4 * start, ptr[4])
 
         chunks = self._chunks(n) if self.threads > 1 and n >= 2 * _MIN_CHUNK else [(0, n)]
@@ -224,7 +233,7 @@ class CLibrary:
         else:
             list(self._executor().map(lambda c: run(*c), chunks))
         x, T, dx, dT, r = outs
-        return x, T, dx.reshape(n, 8, 9), dT.reshape(n, 6, 9), r.reshape(n), status
+        return x, T, dx.reshape(n, n_x, 9), dT.reshape(n, 6, 9), r.reshape(n), status
 
     # -- the numpy module's interface -------------------------------------------
     def rhs(self, x, L, p, out=None):

@@ -5,6 +5,7 @@
 function g in {rhs, stress, stress_rate, energetics}:
 
 * ``values(calls)``: the SX outputs of the compiled g of each call [(kind, args)];
+* ``sizes[g]``: the length of g's output (n_x for rhs, from the model's layout);
 * ``blocks(kind, args)``: dg/d(argument) at ``args`` for each argument, one
   call of each generated Jacobian kernel (rhs_jac, rhs_jac_p, stress_jac,
   stress_jac_p, energetics_jac).
@@ -16,11 +17,16 @@ external call is about as large as the C inside.
 """
 from __future__ import annotations
 
-__all__ = ["CasadiExternals", "ARGUMENTS", "SIZES"]
+__all__ = ["CasadiExternals", "ARGUMENTS", "sizes"]
 
 ARGUMENTS = {"rhs": ("x", "L", "p"), "stress": ("x", "p"), "stress_rate": ("x", "L", "p"),
              "energetics": ("x", "L", "p")}
-SIZES = {"rhs": 8, "stress": 6, "stress_rate": 6, "energetics": 3}
+
+
+def sizes(n_x: int) -> dict:
+    """The length of each function's output for a model with n_x states (``CasadiExternals.sizes``)."""
+    return {"rhs": int(n_x), "stress": 6, "stress_rate": 6, "energetics": 3}
+
 
 # (function, argument) -> (external, output index) of the generated kernel giving the block
 _BLOCKS = {("rhs", "x"): ("ext_rhs_jac", 0), ("rhs", "L"): ("ext_rhs_jac", 1), ("rhs", "p"): ("ext_rhs_jac_p", 0),
@@ -42,6 +48,8 @@ class CasadiExternals:
         import casadi as ca
         self.path = model.c_library().external_path()
         self.functions = {n: ca.external(f"{model.name}_{n}", str(self.path)) for n in EXTERNALS}
+        #: each function's output length, the state's from the model's layout
+        self.sizes = sizes(model.n_x)
 
     @staticmethod
     def one_point(calls):

@@ -1,10 +1,16 @@
 """Numerical checks through the generated code (what users actually run).
 
+Everything model-specific is read from the generated module's metadata: the
+states and their sampling domain (``STATE_GROUPS``, through
+:class:`~symgran.runtime.layout.StateLayout`), the branches the falsification
+must sample (``BRANCHES``) and where the model is smooth (``SMOOTH_WHERE``),
+both conditions over state, input (L11 ... L33), output and parameter names.
+
 * falsification of D >= 0 on >= 1e5 admissible samples over the whole domain,
   with D = T·D − ρ∂Σ/∂x·f from separately generated pieces (stress, energy
-  rate), never from (29); each branch must be hit; a counterexample is
-  re-evaluated at 50 digits from the SymPy expressions;
-* d(det Be)/dt = 0 to round-off;
+  rate), never from a certificate such as (29); each declared branch must be
+  hit; a counterexample is re-evaluated at 50 digits from the SymPy expressions;
+* d(det B)/dt = 0 to round-off for the unimodular tensor state (B̄e of (9));
 * Jacobians against central finite differences at smooth points;
 * numpy and CasADi backends agree;
 * the generated C agrees with the generated numpy (when a C compiler runs).
@@ -15,38 +21,50 @@ import time
 
 import numpy as np
 
+from ..runtime.conditions import evaluate
+from ..runtime.layout import StateLayout
 from ..runtime.tensors import sym_matrix
 from .result import FAIL, NOT_RUN, PASS, CheckResult
 
-__all__ = ["sample_domain", "check_falsification", "check_determinant_rate", "check_jacobians",
-           "check_backends", "check_c_library"]
+__all__ = ["sample_domain", "velocity_gradients", "condition_values", "smooth_points", "SmoothPointsError",
+           "check_falsification", "check_determinant_rate", "check_jacobians", "check_backends",
+           "check_c_library"]
+
+#: the Jacobian check draws at most this many candidate points per smooth point it needs
+SMOOTH_DRAWS_PER_POINT = 1000
 
 
-def B_matrices(X):
-    """Be of states (..., 8), or of any (..., 8) rate vector laid out like the state."""
-    return sym_matrix(X[..., 1:7])
-
-
-def sample_domain(rng, n, phi_J):
-    """Admissible states and velocity gradients over the whole domain.
-
-    eps_v log-uniform up to 8 % (a quarter expanded, J_se up to 1.1); phi_s up
-    to phi_J (1 - 1e-9); Be_bar the unimodular part of a random SPD matrix
-    from nearly I to strongly distorted; |L| log-uniform over 10 decades (I from
-    ~0 to >> 1), a few exactly 0.
-    """
-    spread = 10 ** rng.uniform(-4, 0, size=(n, 1, 1))
-    A = np.eye(3) + spread * rng.normal(size=(n, 3, 3))
-    S = A @ np.transpose(A, (0, 2, 1)) + 1e-9 * np.eye(3)
-    S /= np.cbrt(np.linalg.det(S))[:, None, None]
-    eps = 10 ** rng.uniform(-7, np.log10(0.08), n)
-    expanded = rng.random(n) < 0.25
-    J = np.where(expanded, 1 + 0.1 * rng.random(n), 1 - eps)
-    phi = phi_J * np.where(rng.random(n) < 0.2, 1 - 10 ** rng.uniform(-9, -1, n), rng.uniform(0.05, 0.999, n))
-    X = np.column_stack([J, S[:, 0, 0], S[:, 1, 1], S[:, 2, 2], S[:, 0, 1], S[:, 0, 2], S[:, 1, 2], phi])
+def velocity_gradients(rng, n):
+    """|L| log-uniform over 10 decades (I from ~0 to >> 1 in the granular model), 1 % exactly 0."""
     L = rng.normal(size=(n, 9)) * 10 ** rng.uniform(-4, 6, size=(n, 1))
     L[rng.random(n) < 0.01] = 0.0
-    return X, L
+    return L
+
+
+def sample_domain(numpy_module, rng, n, P, layout=None):
+    """n admissible states over the whole declared domain (``StateLayout.sample``) and n velocity
+    gradients (:func:`velocity_gradients`)."""
+    layout = layout or StateLayout(numpy_module)
+    X = layout.sample(rng, n, P)
+    return X, velocity_gradients(rng, n)
+
+
+def condition_values(numpy_module, X, L, P, outputs=None):
+    """Every name a ``BRANCHES`` or ``SMOOTH_WHERE`` text may read, by name: parameters, states,
+    inputs and outputs (arrays over the points; ``outputs`` computed unless given)."""
+    if outputs is None:
+        with np.errstate(all="ignore"):
+            outputs = numpy_module.outputs(X, L, P)
+    values = {name: P[k] for k, name in enumerate(numpy_module.PARAMETER_NAMES)}
+    for names, block in ((numpy_module.STATE_NAMES, X), (numpy_module.INPUT_NAMES, L),
+                         (numpy_module.OUTPUT_NAMES, outputs)):
+        values.update({name: block[..., k] for k, name in enumerate(names)})
+    return values
+
+
+def _holds(text, values, n):
+    """The condition ``text`` at each of n points (a boolean array)."""
+    return np.broadcast_to(np.asarray(evaluate(text, values), dtype=bool), (n,))
 
 
 def _dissipation_from_pieces(numpy_module, X, L, P):
@@ -54,27 +72,20 @@ def _dissipation_from_pieces(numpy_module, X, L, P):
     Lm = L.reshape(-1, 3, 3)
     D = 0.5 * (Lm + np.transpose(Lm, (0, 2, 1)))
     power = np.einsum("nij,nij->n", T, D)
-    rate = numpy_module.energetics(X, L, P)[:, 1]
+    rate = numpy_module.energetics(X, L, P)[:, numpy_module.ENERGETICS_NAMES.index("energy_rate")]
     return power - rate, np.abs(power) + np.abs(rate)
 
 
 def check_falsification(numpy_module, P, n=100_000, seed=0, high_precision=None) -> CheckResult:
+    """D >= 0 on n samples of the whole domain; every branch of ``BRANCHES`` must be hit."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    names = numpy_module.PARAMETER_NAMES
-    phi_J = P[names.index("phi_J")]
-    X, L = sample_domain(rng, n, phi_J)
+    X, L = sample_domain(numpy_module, rng, n, P)
     with np.errstate(all="ignore"):
         D, scale = _dissipation_from_pieces(numpy_module, X, L, P)
-        out = numpy_module.outputs(X, L, P)
-    on = numpy_module.OUTPUT_NAMES
-    Gamma, phi_c = out[:, on.index("Gamma")], out[:, on.index("phi_c")]
-    branches = {
-        "Gamma > 0": Gamma > 0, "phi_s > phi_c": X[:, 7] > phi_c, "phi_s < phi_c": X[:, 7] < phi_c,
-        "compression": X[:, 0] < 1, "expansion": X[:, 0] > 1,
-        "Gamma > 0 and phi_s < phi_c, compressed": (Gamma > 0) & (X[:, 7] < phi_c) & (X[:, 0] < 1),
-    }
-    fractions = {k: float(np.mean(v)) for k, v in branches.items()}
+        values = condition_values(numpy_module, X, L, P)
+        fractions = {label: float(np.mean(_holds(condition, values, n)))
+                     for label, condition in numpy_module.BRANCHES}
     data = {"samples": n, "branch_fractions": fractions}
     if not np.all(np.isfinite(D)):
         k = int(np.flatnonzero(~np.isfinite(D))[0])
@@ -98,61 +109,92 @@ def check_falsification(numpy_module, P, n=100_000, seed=0, high_precision=None)
         return CheckResult("falsification D >= 0", "numerical", FAIL, worst, where, seconds=time.perf_counter() - t0,
                            data=data)
     if missing:
-        return CheckResult("falsification D >= 0", "numerical", FAIL, worst, f"branches never hit: {missing}",
-                           seconds=time.perf_counter() - t0, data=data)
-    detail = ", ".join(f"{k} {100 * v:.1f}%" for k, v in fractions.items())
+        conditions = dict(numpy_module.BRANCHES)
+        return CheckResult("falsification D >= 0", "numerical", FAIL, worst, "branches never hit: " + "; ".join(
+            f"{b!r} ({conditions[b]})" for b in missing), seconds=time.perf_counter() - t0, data=data)
+    detail = ", ".join(f"{k} {100 * v:.1f}%" for k, v in fractions.items()) or "none declared"
     return CheckResult("falsification D >= 0", "numerical", PASS, worst, "", f"{n} samples; worst D/(|T.D|+|rho "
                        f"dSigma/dt|) = {worst:.2e}; branches: {detail}", time.perf_counter() - t0, data)
 
 
+DET_CHECK = "det of the tensor state preserved"
+
+
 def check_determinant_rate(numpy_module, P, n=20_000, seed=1) -> CheckResult:
+    """d(det B)/dt = det B tr(B^-1 dB/dt) = 0 for the unimodular tensor state B (as B̄e of (9))."""
     t0 = time.perf_counter()
+    layout = StateLayout(numpy_module)
+    if layout.tensor is None:
+        return CheckResult(DET_CHECK, "numerical", NOT_RUN, where="no unimodular tensor state",
+                           seconds=time.perf_counter() - t0)
     rng = np.random.default_rng(seed)
-    X, L = sample_domain(rng, n, P[numpy_module.PARAMETER_NAMES.index("phi_J")])
+    X, L = sample_domain(numpy_module, rng, n, P, layout)
     with np.errstate(all="ignore"):
         F = numpy_module.rhs(X, L, P)
         el, inel = numpy_module.rate_parts(X, L, P)
-    B, Bd = B_matrices(X), B_matrices(F)
+    B, Bd = layout.tensor_matrices(X), layout.tensor_matrices(F)
     rate = np.linalg.det(B) * np.einsum("nii->n", np.linalg.solve(B, Bd))
-    # the elastic and inelastic parts cancel when Gamma is large: scale by their sizes
-    parts = np.max(np.abs(B_matrices(el)), axis=(1, 2)) + np.max(np.abs(B_matrices(inel)), axis=(1, 2))
+    # the elastic and inelastic parts cancel when the inelastic rate is large: scale by their sizes
+    parts = (np.max(np.abs(layout.tensor_matrices(el)), axis=(1, 2))
+             + np.max(np.abs(layout.tensor_matrices(inel)), axis=(1, 2)))
     scale = parts * np.linalg.cond(B) + 1e-300
     rel = np.abs(rate) / scale
     k = int(np.argmax(rel))
-    # A_p = B - 3/tr(B^-1) I is a difference of O(1) terms ~ |B'|: relative round-off eps/|B'|
+    # an inelastic direction such as A_p = B - 3/tr(B^-1) I of (9) is a difference of O(1) terms
+    # ~ |B'|: relative round-off eps/|B'|
     status = PASS if rel[k] <= 1e-9 else FAIL
-    return CheckResult("det Be preserved", "numerical", status, float(rel[k]),
-                       "" if status == PASS else f"d(det B)/dt = {rate[k]:.3g} at x={X[k].tolist()}",
-                       f"{n} samples; |d(det B)/dt| / ((|dB_el/dt| + |dB_inel/dt|) cond B)",
+    name = layout.tensor["name"]
+    return CheckResult(DET_CHECK, "numerical", status, float(rel[k]),
+                       "" if status == PASS else f"d(det {name})/dt = {rate[k]:.3g} at x={X[k].tolist()}",
+                       f"{n} samples of {name}; |d(det B)/dt| / ((|dB_el/dt| + |dB_inel/dt|) cond B)",
                        time.perf_counter() - t0)
 
 
-def _smooth_points(numpy_module, P, rng, n):
-    """Points with margins from every kink: compressed, yielding (generated g > 0.05), phi_s away from phi_c."""
-    X, L = [], []
-    on = numpy_module.OUTPUT_NAMES
-    while len(X) < n:
-        A = np.eye(3) + 0.01 * rng.normal(size=(3, 3))
-        S = A @ A.T
-        S /= np.cbrt(np.linalg.det(S))
-        x = np.array([1 - rng.uniform(2e-3, 3e-2), S[0, 0], S[1, 1], S[2, 2], S[0, 1], S[0, 2], S[1, 2],
-                      rng.uniform(0.3, 0.62)])
-        l = rng.normal(size=9) * rng.uniform(0.1, 3)
-        if rng.random() < 0.5:
-            l[[0, 4, 8]] -= abs(rng.normal()) * 0.2  # compaction
-        out = numpy_module.outputs(x, l, P)
-        tr = l[0] + l[4] + l[8]
-        if (out[on.index("g")] > 0.05 and abs(x[7] - out[on.index("phi_c")]) > 1e-3 and abs(tr) > 1e-3
-                and out[on.index("kappa")] > 1.05 * P[numpy_module.PARAMETER_NAMES.index("kappa_c")]):
-            X.append(x)
-            L.append(l)
-    return np.array(X), np.array(L)
+class SmoothPointsError(ValueError):
+    """Too few sampled points satisfy the model's ``SMOOTH_WHERE``."""
+
+
+def _smooth_velocity_gradients(rng, n):
+    """|L| of order 0.1 to 3; half with compaction (tr L < 0) added on the diagonal."""
+    L = rng.normal(size=(n, 9)) * rng.uniform(0.1, 3, size=(n, 1))
+    compacted = np.flatnonzero(rng.random(n) < 0.5)
+    L[np.ix_(compacted, [0, 4, 8])] -= np.abs(rng.normal(size=(len(compacted), 1))) * 0.2
+    return L
+
+
+def smooth_points(numpy_module, P, rng, n, layout=None):
+    """n points with margins from every kink: states from the declared smooth sampling pieces, kept
+    where ``SMOOTH_WHERE`` holds (every point when the model declares no condition).  Draws at most
+    ``SMOOTH_DRAWS_PER_POINT`` candidates per point, then raises SmoothPointsError naming the condition."""
+    layout = layout or StateLayout(numpy_module)
+    where = numpy_module.SMOOTH_WHERE
+    batch, limit = max(2 * n, 64), SMOOTH_DRAWS_PER_POINT * n
+    X, L, drawn, kept = [], [], 0, 0
+    while kept < n:
+        if drawn >= limit:
+            raise SmoothPointsError(f"only {kept} of {drawn} sampled points satisfy SMOOTH_WHERE = {where!r}; "
+                                    f"{n} needed: the condition or the states' smooth sampling pieces are too narrow")
+        x = layout.sample(rng, batch, P, smooth=True)
+        l = _smooth_velocity_gradients(rng, batch)
+        drawn += batch
+        if where:
+            with np.errstate(all="ignore"):
+                ok = _holds(where, condition_values(numpy_module, x, l, P), batch)
+            x, l = x[ok], l[ok]
+        X.append(x)
+        L.append(l)
+        kept += len(x)
+    return np.concatenate(X)[:n], np.concatenate(L)[:n]
 
 
 def check_jacobians(numpy_module, P, n=40, seed=2) -> CheckResult:
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    X, L = _smooth_points(numpy_module, P, rng, n)
+    try:
+        X, L = smooth_points(numpy_module, P, rng, n)
+    except SmoothPointsError as exc:
+        return CheckResult("Jacobians vs finite differences", "numerical", FAIL, where=str(exc),
+                           seconds=time.perf_counter() - t0)
     worst, where = 0.0, ""
     for x, l in zip(X, L):
         f, jx, jl = numpy_module.rhs_jac(x, l, P)
@@ -177,15 +219,16 @@ def check_backends(numpy_module, casadi_functions, P, n=200, seed=3) -> CheckRes
 
     The backends evaluate the same formulas in a different order (and the
     Jacobians by different routes), so they differ by round-off amplified by
-    the conditioning of the formulas.  The worst is D_d in (28): A_p.I =
-    tr B - 9/tr B^-1 is second order in |B'| but computed from first-order
-    terms, so its relative error is ~ eps/|B'|; with |B'| down to 1e-4 in the
-    samples this reaches ~1e-8 (median 1e-14).  1e-6 covers that, while a
-    wrong term is an O(1) relative difference.
+    the conditioning of the formulas.  In the granular model the worst is the
+    distortional dissipation in (28): A_p.I = tr B - 9/tr B^-1 is second
+    order in |B'| but computed from first-order terms, so its relative error
+    is ~ eps/|B'|; with |B'| down to 1e-4 in the samples this reaches ~1e-8
+    (median 1e-14).  1e-6 covers that, while a wrong term is an O(1) relative
+    difference.
     """
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    X, L = sample_domain(rng, n, P[numpy_module.PARAMETER_NAMES.index("phi_J")])
+    X, L = sample_domain(numpy_module, rng, n, P)
     F = casadi_functions
     worst, where = 0.0, ""
     with np.errstate(all="ignore"):
@@ -216,7 +259,7 @@ def check_backends(numpy_module, casadi_functions, P, n=200, seed=3) -> CheckRes
 # double (numpy's longdouble on x86: the same operations and double constants, a 64-bit mantissa).
 # Entry by entry, C passes within C_ROUNDING_FACTOR times numpy's largest error on that entry over
 # the samples, or within C_FLOOR of the entry's scale.  The factor is wide because at an
-# ill-conditioned entry rounding is luck: at one far state of the domain (B_e entries of 250, rates
+# ill-conditioned entry rounding is luck: at one far state of the domain (B̄e entries of 250, rates
 # of 1e10) numpy is 5e-9 off an entry of d(Tdot)/dx, whose second derivatives of T cancel, and C
 # 9e-7, only because C writes small integer powers as products (printed with pow() the two agree
 # to the bit).  Where entries round to 1e-13 the floor decides.  Without an extended long double
@@ -237,7 +280,7 @@ def entry_scale(block, value, P, shape):
 
     A parameter-derivative block (per point (rows, n_p)) is floored column by column at
     max|value| / |p_j|, the natural size of d value / d p_j (the change for a relative change of
-    p_j): a derivative that is zero but for round-off (T does not depend on rho_sz, yet its
+    p_j): a derivative that is zero but for round-off (the granular T does not depend on ρsz, yet its
     printed derivative is a difference of equal terms) is measured on that size, not on its
     own round-off.
     """
@@ -270,7 +313,7 @@ def check_c_library(numpy_module, c_library, P, n=2000, seed=4, reference=None) 
         def reference(fn, call):
             return getattr(numpy_module, fn)(*(np.asarray(a, dtype=np.longdouble) for a in call))
     rng = np.random.default_rng(seed)
-    X, L = sample_domain(rng, n, P[numpy_module.PARAMETER_NAMES.index("phi_J")])
+    X, L = sample_domain(numpy_module, rng, n, P)
     worst, where = 0.0, ""
     rounding = {}              # output -> (numpy's, C's) largest error against long double
     with np.errstate(all="ignore"):

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from ..codegen.generate import check_models, default_derivations_dir, default_generated_dir
-from ..runtime.model import Model
+from ..runtime.model import Model, load_generated_module
+from ..runtime.validate import InvalidInputError
 from ..symbolic.loader import load_model_spec
 from .numerical import check_backends, check_c_library, check_determinant_rate, check_falsification, check_jacobians
 from .precise import HighPrecisionDissipation
@@ -18,9 +19,29 @@ from .symbolic import check_dissipation_certificate, check_hyperelastic_reductio
 __all__ = ["verify", "format_report"]
 
 
-def verify(model="granular", derivations=None, generated=None, samples=100_000, seed=0):
-    derivations = Path(derivations) if derivations else default_derivations_dir()
+def _derivations_of(model, generated: Path) -> Path:
+    """The folder of a model's derivation file, as its generated metadata records it (relative to
+    the generated folder), else the project's derivations/."""
+    from ..symbolic.loader import DerivationError
+    if generated == default_generated_dir():
+        return default_derivations_dir()
+    try:
+        recorded = load_generated_module(model, "numpy", generated).DERIVATION
+    except (InvalidInputError, AttributeError) as exc:
+        raise DerivationError(f"no generated model {model!r} in {generated} to verify ({exc}); run `symgran "
+                              f"generate {model} --derivations DIR --out {generated}`") from None
+    path = (generated / recorded).resolve()
+    if not path.exists():
+        raise DerivationError(f"{generated}: the derivation of {model!r} was generated from {path}, which no longer "
+                              f"exists; give --derivations DIR")
+    return path.parent
+
+
+def verify(model, derivations=None, generated=None, samples=100_000, seed=0):
+    """Every check on the model named ``model`` (its derivation file and generated code); a list of
+    CheckResult.  What each check samples or proves is read from the model's own declarations."""
     generated = Path(generated) if generated else default_generated_dir()
+    derivations = Path(derivations) if derivations else _derivations_of(model, generated)
     spec = load_model_spec(derivations / f"{model}.py")
     results = []
     t0 = time.perf_counter()

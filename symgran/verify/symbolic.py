@@ -1,9 +1,12 @@
 """Symbolic checks: identities proved by SymPy, with no sampling.
 
-* unimodularity: tr(adj B Ḃ) ≡ 0 and every inelastic direction A satisfies
-  A·B⁻¹ ≡ 0, for a general symmetric invertible B and a general L;
-* hyperelastic reduction: with Γ = 0 and φ̇s = 0 (the elastic rates), D ≡ 0
-  in compression and in the expanded branch;
+* unimodularity of the model's tensor state B (B̄e of (9) in the granular
+  model; read from the spec's ``TensorState`` group): tr(adj B Ḃ) ≡ 0 and
+  every inelastic direction A satisfies A·B⁻¹ ≡ 0, for a general symmetric
+  invertible B and a general L (not run for a model without a tensor state);
+* hyperelastic reduction: with the elastic rates only (every inelastic
+  mechanism off: Γ = 0 and φ̇s = 0 in the granular model), D ≡ 0 in both
+  branches the certificate names for it (compression and expansion);
 * dissipation certificate: D − Σ terms ≡ 0 in every branch combination, each
   term ≥ 0 (assumptions, then factor by factor with the SPD lemmas), and the
   sign claimed for each opaque definition proved from its definition.
@@ -18,24 +21,36 @@ import sympy as sp
 from ..symbolic import tensors as t
 from ..symbolic.derive import energy_rate
 from ..symbolic.spec import ModelSpec
+from ..symbolic.states import TensorState
 from .lemmas import LEMMAS, prove, spd_lemmas
-from .result import FAIL, NOT_PROVED, PASS, CheckResult
+from .result import FAIL, NOT_PROVED, NOT_RUN, PASS, CheckResult
 from .signs import nonnegative
 
 __all__ = ["check_unimodularity", "check_hyperelastic_reduction", "check_dissipation_certificate",
-           "check_lemmas", "B_of"]
+           "check_lemmas", "B_of", "tensor_group"]
 
-_B_NAMES = ("b11", "b22", "b33", "b12", "b13", "b23")
+
+def tensor_group(spec: ModelSpec) -> TensorState | None:
+    """The spec's unimodular tensor state (at most one), or None."""
+    return next((g for g in spec.groups if isinstance(g, TensorState)), None)
+
+
+def _B_names(spec: ModelSpec) -> tuple:
+    g = tensor_group(spec)
+    if g is None:
+        raise ValueError(f"model {spec.name!r} declares no tensor state (ModelBuilder.tensor_state)")
+    return g.components
 
 
 def B_of(spec: ModelSpec) -> sp.Matrix:
+    """The tensor state as a symmetric matrix of its component symbols (ValueError without one)."""
     sym = dict(zip((q.name for q in spec.states), spec.state_symbols))
-    return t.symmetric_from_components([sym[n] for n in _B_NAMES])
+    return t.symmetric_from_components([sym[n] for n in _B_names(spec)])
 
 
 def _rate_matrix(spec, rates):
     r = dict(zip((q.name for q in spec.states), rates))
-    return t.symmetric_from_components([r[n] for n in _B_NAMES])
+    return t.symmetric_from_components([r[n] for n in _B_names(spec)])
 
 
 def _is_zero(expr) -> bool:
@@ -95,22 +110,28 @@ def check_lemmas() -> CheckResult:
 
 
 def check_unimodularity(spec: ModelSpec) -> CheckResult:
+    """det B stays 1 under the tensor state's full rate (elastic + inelastic, as (9)); each inelastic
+    direction (the rate's derivative by an opaque definition, as A_p by Γ) is orthogonal to B^-1."""
     t0 = time.perf_counter()
+    g = tensor_group(spec)
+    if g is None:
+        return CheckResult("unimodularity", "symbolic", NOT_RUN, where="no unimodular tensor state "
+                           "(ModelBuilder.tensor_state)", seconds=time.perf_counter() - t0)
     B = B_of(spec)
-    Bdot = _rate_matrix(spec, [e + d for e, d in zip(spec.elastic_rate, spec.distortional_rate)])
+    Bdot = _rate_matrix(spec, [e + d for e, d in zip(spec.elastic_rate, spec.inelastic_rate)])
     failures = []
     trace_rate = t.trace(B.adjugate() @ Bdot)
     if not _is_zero(trace_rate):
-        failures.append("tr(adj(Be) dBe/dt) is not identically 0")
-    dist = _rate_matrix(spec, spec.distortional_rate)
+        failures.append(f"tr(adj({g.name}) d{g.name}/dt) is not identically 0")
+    dist = _rate_matrix(spec, spec.inelastic_rate)
     opaque = [d.symbol for d in spec.definitions if dist.has(d.symbol)]
     directions = [(str(s), -dist.diff(s)) for s in opaque] or [("inelastic rate", dist)]
     for label, A in directions:
         if not _is_zero(t.dot(A, B.adjugate().T)):  # A . B^-1 = A . adj(B)^T / det B
-            failures.append(f"A_p . Be^-1 is not identically 0 (direction of {label})")
+            failures.append(f"A . {g.name}^-1 is not identically 0 (inelastic direction of {label})")
     status = FAIL if failures else PASS
     return CheckResult("unimodularity", "symbolic", status, where="; ".join(failures),
-                       detail="general symmetric invertible Be, general L; directions: "
+                       detail=f"general symmetric invertible {g.name}, general L; directions: "
                               + ", ".join(lbl for lbl, _ in directions), seconds=time.perf_counter() - t0)
 
 
@@ -121,11 +142,14 @@ def _apply(expr, subs_list):
 
 
 def check_hyperelastic_reduction(spec: ModelSpec) -> CheckResult:
-    """With the elastic rates only (Γ = 0, φ̇s = 0), D = T·D − ρΣ̇ ≡ 0 in both branches."""
+    """With the elastic rates only (every inelastic rate 0), D = T·D − ρΣ̇ ≡ 0 in both branches the
+    certificate names (compression, expansion)."""
     t0 = time.perf_counter()
     cert = spec.certificate
     if cert is None:
-        return CheckResult("hyperelastic reduction", "symbolic", NOT_PROVED, where="the model declares no branches")
+        return CheckResult("hyperelastic reduction", "symbolic", NOT_PROVED,
+                           where="the model declares no certificate, so no branches (ModelBuilder.set_certificate)",
+                           seconds=time.perf_counter() - t0)
     Dm = t.sym(t.velocity_gradient(spec.input_symbols))
     power = t.dot(spec.stress, Dm)
     D_el = power - energy_rate(spec, spec.elastic_rate, opaque=True)
@@ -135,7 +159,7 @@ def check_hyperelastic_reduction(spec: ModelSpec) -> CheckResult:
         if not _is_zero(expr):
             failures.append(f"D != 0 for an elastic process in the {label} branch")
     return CheckResult("hyperelastic reduction", "symbolic", FAIL if failures else PASS, where="; ".join(failures),
-                       detail="Gamma = 0, phi_s fixed; branches: " + ", ".join(
+                       detail="elastic rates only (inelastic rates 0); branches: " + ", ".join(
                            lbl for lbl, _ in (cert.compression, cert.expansion)), seconds=time.perf_counter() - t0)
 
 
@@ -144,8 +168,11 @@ def check_dissipation_certificate(spec: ModelSpec) -> CheckResult:
     cert = spec.certificate
     if cert is None:
         return CheckResult("dissipation certificate", "symbolic", NOT_PROVED,
-                           where="the model declares no certificate (29)")
-    lemmas = spd_lemmas(B_of(spec))
+                           where="the model declares no certificate (ModelBuilder.set_certificate)")
+    # the SPD lemmas on the tensor state's invariants; a model without a tensor state has none
+    B = B_of(spec) if tensor_group(spec) is not None else None
+    lemmas = spd_lemmas(B) if B is not None else []
+    variables = set(B.free_symbols) if B is not None else set()
     if not all(prove(lem) for lem, _ in lemmas):
         return CheckResult("dissipation certificate", "symbolic", FAIL, where="a lemma failed its proof")
     # 1. the opaque definitions carry the signs they claim
@@ -174,14 +201,14 @@ def check_dissipation_certificate(spec: ModelSpec) -> CheckResult:
         subs = [s for _, s in combo] + [cert.margins]
         D = _apply(D_inel, subs)
         terms = [(name, _apply(expr, subs)) for name, expr in cert.terms]
-        zero, witness = _identically_zero(D - sum(e for _, e in terms), set(B_of(spec).free_symbols))
+        zero, witness = _identically_zero(D - sum(e for _, e in terms), variables)
         if zero is False:
             return CheckResult("dissipation certificate", "symbolic", FAIL,
-                               where=f"branch [{label}]: D minus the certificate (29) is not identically 0; "
+                               where=f"branch [{label}]: D minus the certificate is not identically 0; "
                                      f"nonzero at {witness}", seconds=time.perf_counter() - t0)
         if zero is None:
             return CheckResult("dissipation certificate", "symbolic", NOT_PROVED,
-                               where=f"branch [{label}]: D minus the certificate (29) not proved identically 0",
+                               where=f"branch [{label}]: D minus the certificate not proved identically 0",
                                seconds=time.perf_counter() - t0)
         for name, expr in terms:
             sign = nonnegative(expr, lemmas)

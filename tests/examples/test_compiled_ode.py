@@ -106,7 +106,7 @@ def test_a_wrong_block_is_caught(model, P, monkeypatch, case, broken, output):
 
 
 def test_model_calls_of_model_outputs_are_refused(model):
-    rec = Recorder(model.casadi_externals())
+    rec = Recorder(model.casadi_externals(), model.n_x)
     x, p = ca.SX.sym("x", 8), ca.SX.sym("p", len(model.parameter_names))
     T = rec.stress_expr(x, p)
     with pytest.raises(ValueError, match="argument L depends on another model function's output"):
@@ -200,11 +200,12 @@ def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_paramet
 
 
 def test_cvodes_holds_the_elastic_strains_not_one_plus_them_to_rtol(model):
-    """CVODES integrates J_se - 1 and the diagonal of B_e less 1 (``step_ode.reference_state``): p hangs
+    """CVODES integrates J_se - 1 and the diagonal of B_e less 1 (``step_ode.reference_state``, from the
+    references the derivation declares): p hangs
     on J_se - 1 (about 1e-3 here), which rtol 1e-10 held to only 1e-7 of itself when J_se was the state.
     Fig. 4 at the default tolerance was 1e-6 off a tight reference in p; it is now within 1e-7."""
     from symgran.drivers.step_ode import reference_state
-    assert reference_state(10).tolist() == [1, 1, 1, 1, 0, 0, 0, 0, 1, 0]
+    assert reference_state(model, 10).tolist() == [1, 1, 1, 1, 0, 0, 0, 0, 1, 0]
     ref = paper.fig4(model, rtol=1e-11, atol=1e-14)["ramp"]
     got = paper.fig4(model)["ramp"]
     p_ref = ref.columns["p"]

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from symgran.drivers import CSV_COLUMNS, PathError, StrainStep, constant, run_strain_path
+from symgran.drivers import PathError, StrainStep, constant, csv_columns, run_strain_path
 from symgran.examples.paper import GAMMA_DOT0, fig1, fig2, fig3, fig4, fig5, fig6
 from tests.conftest import simple_shear_L, table5_state
 
@@ -50,7 +50,10 @@ def test_fig1_p_zero_on_expansion_phi_rises_then_constant(f1):
         assert tr.x[comp, 7][-1] > 0.6
         np.testing.assert_allclose(tr.x[exp, 7], tr.x[exp, 7][0], rtol=1e-9)
         expanded = exp & (tr.x[:, 0] > 1)
-        assert np.any(expanded) and np.all(tr.columns["p"][expanded] == 0.0)
+        # p of (13) is 0; the column p, -(T11 + T22 + T33)/3, is 0 to the round-off of the stress
+        p13 = tr.model.numpy.outputs(tr.x, tr.L, tr.P)[:, tr.model.output_names.index("p")]
+        assert np.any(expanded) and np.all(p13[expanded] == 0.0)
+        assert np.max(np.abs(tr.columns["p"][expanded])) <= 1e-14 * np.max(np.abs(tr.columns["p"]))
 
 
 def test_fig1_smaller_a1_compacts_faster_to_a_lower_peak_pressure(f1):
@@ -177,16 +180,35 @@ def test_fig6_energy_check_fails_for_a_wrong_coupling(model):
 def test_checks_along_every_run(request, fixture):
     worst = request.getfixturevalue(fixture).worst()
     assert worst["min_dissipation"] >= -1e-9
-    assert worst["max_abs_det_B_minus_1"] < 1e-8
+    assert worst["max_abs_det_Be_bar_minus_1"] < 1e-8
     assert worst["mass_balance_rel_drift"] < 1e-10
 
 
-def test_csv_has_the_normative_columns(tmp_path, f3):
+# the granular model's CSV columns as they were before the columns came from the model's metadata
+GRANULAR_COLUMNS = (["t"] + [f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
+                    + ["T11", "T22", "T33", "T12", "T13", "T23", "p", "J", "gamma",
+                       "J_se", "b11", "b22", "b33", "b12", "b13", "b23", "phi_s",
+                       "phi_c", "eps_v", "I", "kappa", "Gamma", "dissipation", "det_B_minus_1"])
+
+
+def test_the_columns_of_the_granular_model_are_those_it_always_had(model):
+    assert csv_columns(model) == GRANULAR_COLUMNS
+
+
+def test_p_is_the_mean_pressure_of_the_stress_and_agrees_with_the_models_p(model, f3):
+    """The toolkit's p column is -(T11 + T22 + T33)/3 (it overrides the model's output p, (13))."""
+    c = f3.columns
+    assert np.array_equal(c["p"], -(c["T11"] + c["T22"] + c["T33"]) / 3)
+    p13 = model.numpy.outputs(f3.x, f3.L, model.parameters())[:, model.output_names.index("p")]
+    assert np.max(np.abs(c["p"] - p13)) <= 1e-12 * np.max(np.abs(p13))
+
+
+def test_csv_has_the_normative_columns(model, tmp_path, f3):
     path = tmp_path / "f.csv"
     f3.write_csv(path, curve="jump")
     with open(path) as fh:
         header = next(csv.reader(fh))
-    assert header == ["curve"] + list(CSV_COLUMNS)
+    assert header == ["curve"] + csv_columns(model)
     for name in ("t", "L12", "T12", "p", "J", "gamma", "J_se", "phi_s", "phi_c", "eps_v", "I", "kappa", "Gamma",
                  "dissipation", "det_B_minus_1"):
         assert name in header
@@ -239,9 +261,9 @@ def test_cli_all_in_two_processes_writes_the_same_bytes_as_in_one(tmp_path):
     assert outputs[1] == outputs[2]
 
 
-def test_fig6_csv_adds_the_block_columns(tmp_path, f6):
+def test_fig6_csv_adds_the_block_columns(model, tmp_path, f6):
     path = tmp_path / "fig6.csv"
     f6.write_csv(path, curve="block")
     with open(path) as fh:
         header = next(csv.reader(fh))
-    assert header == ["curve"] + list(CSV_COLUMNS) + ["u", "udot", "dissipated"]
+    assert header == ["curve"] + csv_columns(model) + ["u", "udot", "dissipated"]

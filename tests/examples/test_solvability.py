@@ -56,7 +56,8 @@ def test_an_unsolvable_state_is_decided(model, P):
     assert sol.condition["r0"] < 0 and sol.condition["slope_compaction"] < 0
     for b in sol.branches.values():
         assert b["converged"] and not b["valid"]
-    assert "phi_s rises faster than compaction compresses" in sol.describe()
+    assert ("with T11, T22, T33 held, the inelastic rates of this state lower the pressure faster than "
+            "compaction raises it") in sol.describe()
     # independent: a general-purpose root finder from many starts finds no root either
     _, dT = model.numpy.stress_jac(AFTER_HOLD, P)
     scale = 98.4

@@ -167,7 +167,7 @@ def test_exact_predictor_is_the_flow_of_the_generated_elastic_rates(model, P, se
     elastic = model.numpy.rate_parts(x, L, P)[0][0]
     errors = []
     for h in (1e-4, 5e-5):
-        xp, _ = _predictor(x, L, h)
+        xp, _ = _predictor(model.layout, x, L, h)
         errors.append(np.max(np.abs((xp[0] - x[0]) / h - elastic)))
     assert errors[0] < 1e-3 * np.max(np.abs(elastic))
     assert 1.8 < errors[0] / errors[1] < 2.2          # the difference quotient converges at first order

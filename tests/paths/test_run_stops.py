@@ -9,7 +9,7 @@ import pytest
 
 from symgran.cli import main
 from symgran.drivers import PathError
-from symgran.drivers.strain_path import state_violation
+from symgran.drivers.strain_path import mass_of, state_violation
 from symgran.paths import parse_path, run_path
 
 
@@ -28,7 +28,7 @@ def test_a_volume_prescribed_down_to_zero_stops_before_anything_is_not_finite(tm
 
 def test_a_tolerance_too_loose_to_hold_the_mass_balance_stops_the_run(model):
     text = ('rtol = 1e-3\n[initial]\nphi_s = 0.6\n[[step]]\nduration = 1.0\nJ = {ramp = [1.0, 0.8]}\n')
-    with pytest.raises(PathError, match=r"step 1: the mass balance phi_s J / J_se drifted by .* \(more than 1e-08\) "
+    with pytest.raises(PathError, match=r"step 1: the mass balance rho J drifted by .* \(more than 1e-08\) "
                                         r"at t = .* s, state \["):
         run_path(parse_path(text), model=model)
     try:
@@ -43,15 +43,16 @@ def test_a_tolerance_too_loose_to_hold_the_mass_balance_stops_the_run(model):
 @pytest.mark.parametrize("row, message", [
     ([0.99, 1, 1, 1, 0, 0, 0, 0.6, 1.0], None),
     ([np.nan, 1, 1, 1, 0, 0, 0, 0.6, 1.0], "not finite"),
-    ([-0.1, 1, 1, 1, 0, 0, 0, 0.6, 1.0], "J_se must be > 0; got -0.1"),
-    ([0.99, 1, 1, 1, 0, 0, 0, -0.1, 1.0], "phi_s must be in (0, phi_J) (phi_J = inf); got -0.1"),
+    ([-0.1, 1, 1, 1, 0, 0, 0, 0.6, 1.0], "J_se must be in (0.0, inf); got -0.1"),
+    ([0.99, 1, 1, 1, 0, 0, 0, -0.1, 1.0], "phi_s must be in (0.0, phi_J = 0.64); got -0.1"),
+    ([0.99, 1, 1, 1, 0, 0, 0, 0.65, 1.0], "phi_s must be in (0.0, phi_J = 0.64); got 0.65"),
     ([0.99, 1, 1, 1, 2, 0, 0, 0.6, 1.0], "must be symmetric positive definite; smallest eigenvalue -1.0"),
     ([0.99, 1.1, 1, 1, 0, 0, 0, 0.6, 1.0], "|det Be_bar - 1| must be <= 1e-08; got 0.1"),
     ([0.99, 1, 1, 1, 0, 0, 0, 0.61, 1.0], "mass balance"),
 ])
-def test_each_invariant_is_checked(row, message):
+def test_each_invariant_is_checked(model, P, row, message):
     X = np.array([[0.99, 1, 1, 1, 0, 0, 0, 0.6, 1.0], row])
-    found = state_violation(X, 0.6 / 0.99)
+    found = state_violation(model, X, mass_of(model, X[0, :8], X[0, 8], P), P)
     if message is None:
         assert found is None
     else:

@@ -15,7 +15,12 @@ EXAMPLES = FsPath(__file__).resolve().parents[2] / "examples" / "paths"
 
 @pytest.fixture(scope="module")
 def runs(model):
-    return {f.stem: run_path(read_path(f), model=model) for f in sorted(EXAMPLES.glob("*.toml"))}
+    """Every example path, each on the model it names (the session's granular Model for granular)."""
+    out = {}
+    for f in sorted(EXAMPLES.glob("*.toml")):
+        path = read_path(f)
+        out[f.stem] = run_path(path, model=model if path.model == model.name else None)
+    return out
 
 
 def test_every_example_runs_with_the_run_checks(runs):
@@ -24,7 +29,7 @@ def test_every_example_runs_with_the_run_checks(runs):
     for name, r in runs.items():
         w = r.trajectory.worst()
         assert w["min_dissipation"] >= -1e-9, name
-        assert w["max_abs_det_B_minus_1"] < 1e-8, name
+        assert w["max_abs_det_Be_bar_minus_1"] < 1e-8, name
         assert not r.notes, (name, r.notes)
 
 
@@ -256,12 +261,12 @@ def test_progress_bar_only_on_a_terminal(model):
 
 def test_worst_reports_admissibility(runs):
     w = runs["fig3_jumps"].trajectory.worst()
-    assert w["min_J_se"] > 0 and w["min_eigenvalue_Be"] > 0 and 0 < w["min_phi_s"] <= w["max_phi_s"] < 0.64
+    assert w["min_J_se"] > 0 and w["min_eigenvalue_Be_bar"] > 0 and 0 < w["min_phi_s"] <= w["max_phi_s"] < 0.64
 
 
 def test_python_paths_are_checked_like_toml_ones(model):
     from symgran.drivers.rates import FreeDirections
-    with pytest.raises(PathSpecError, match="initial: unknown key 'phi'"):
+    with pytest.raises(PathSpecError, match="unknown key initial.phi"):
         run_path(Path(steps=[Step(1.0)], initial={"phi": 0.6, "phi_s": 0.6}), model=model)
     with pytest.raises(ValueError, match="'p' and a normal stress cannot both be held"):
         FreeDirections.for_held(("p", "T11"), model.stress_names)

@@ -217,23 +217,63 @@ def _worker_rhs(model, X, L, P):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["granular", "granular_as_printed"])
-def test_generated_c_and_the_fused_step_are_strict_c99(name, tmp_path):
-    """Self-contained C99 with math.h only: no POSIX constants (M_PI), no warnings."""
+def _strict_c99(text, tmp_path):
+    """The compiler's complaints about ``text`` as strict C99 ('' when there are none)."""
     import subprocess
 
     from symgran.runtime.compile import find_compiler
-    src = (default_generated_dir() / f"{name}_c.c").read_text()
-    from symgran.native.sources import HERE
+    f = tmp_path / "strict.c"
+    f.write_text(text)
+    r = subprocess.run([*find_compiler(), "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-c",
+                        str(f), "-o", str(tmp_path / "strict.o")], capture_output=True, text=True)
+    return "" if r.returncode == 0 else r.stderr[-1500:] or f"exit status {r.returncode}"
+
+
+@pytest.mark.parametrize("name", ["granular", "granular_as_printed"])
+def test_generated_c_and_the_model_library_are_strict_c99(name, tmp_path):
+    """Self-contained C99 with math.h only: no POSIX constants (M_PI), no warnings; the library's text
+    (the kernels, the model's shape, the fused step and the CasADi externals) likewise."""
+    from symgran.native.sources import model_library_text
+    m = Model(name)
+    src = c_source_path(m).read_text()
+    for label, text in (("kernels", src),
+                        ("library", model_library_text(name, src, len(m.parameter_names), m.layout.groups))):
+        assert _strict_c99(text, tmp_path) == "", label
+
+
+@pytest.mark.parametrize("groups", [
+    # no tensor and no volumetric scalar; a tensor only; two volumetric scalars around the tensor
+    ({"kind": "scalar", "index": 0, "kinematics": "internal"},),
+    ({"kind": "unimodular_tensor", "index": 0},),
+    ({"kind": "scalar", "index": 0, "kinematics": "volumetric"}, {"kind": "unimodular_tensor", "index": 1},
+     {"kind": "scalar", "index": 7, "kinematics": "volumetric"},
+     {"kind": "scalar", "index": 8, "kinematics": "internal"}),
+], ids=["scalar-only", "tensor-only", "two-volumetric"])
+def test_the_fused_step_is_strict_c99_for_any_layout(groups, tmp_path):
+    """material_point.c shaped by the defines of sources.state_defines, on stand-in kernels."""
+    from symgran.native.sources import HERE, state_defines
+    kernels = ("#include <math.h>\n"
+               "void k_inelastic_jac(long, const double *, const double *, const double *, long, double *, "
+               "double *, double *);\n"
+               "void k_rate_parts(long, const double *, const double *, const double *, long, double *, double *);\n"
+               "void k_stress_jac(long, const double *, const double *, long, double *, double *);\n"
+               "#define SG_INELASTIC_JAC k_inelastic_jac\n#define SG_RATE_PARTS k_rate_parts\n"
+               "#define SG_STRESS_JAC k_stress_jac\n#define SG_STEP_NAME k_step\n")
     step = (HERE / "dense_lu.c").read_text() + (HERE / "material_point.c").read_text()
-    defines = "".join(f"#define SG_{k} {name}_{v}\n" for k, v in (("INELASTIC_JAC", "inelastic_jac"),
-                      ("RATE_PARTS", "rate_parts"), ("STRESS_JAC", "stress_jac"), ("STEP_NAME", "step")))
-    for label, text in (("kernels", src), ("kernels + fused step", src + defines + step)):
-        f = tmp_path / "strict.c"
-        f.write_text(text)
-        r = subprocess.run([*find_compiler(), "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-c",
-                            str(f), "-o", str(tmp_path / "strict.o")], capture_output=True, text=True)
-        assert r.returncode == 0, f"{label}: {r.stderr[-1500:]}"
+    text = kernels + state_defines(3, groups) + step
+    assert _strict_c99(text, tmp_path) == ""
+
+
+def test_the_library_defines_the_model_s_shape():
+    from symgran.native.sources import state_defines
+    groups = Model("granular").layout.groups
+    tensor = next(g["index"] for g in groups if g["kind"] == "unimodular_tensor")
+    vol = [g["index"] for g in groups if g["kind"] == "scalar" and g["kinematics"] == "volumetric"]
+    text = state_defines(17, groups)
+    assert f"#define SG_NX {Model('granular').n_x}\n" in text and "#define SG_NP 17\n" in text
+    assert f"#define SG_TENSOR {tensor}\n" in text and f"#define SG_NVOL {len(vol)}\n" in text
+    assert f"#define SG_VOL_INDEX {{{', '.join(map(str, vol))}}}\n" in text
+    assert "#define SG_TENSOR -1\n" in state_defines(1, ({"kind": "scalar", "index": 0, "kinematics": "internal"},))
 
 
 @pytest.mark.slow
@@ -280,7 +320,7 @@ def test_a_library_older_than_its_model_is_said_and_the_model_compiled_into_the_
     folder.mkdir()
     m = _copy_generated(folder)
     old = (folder / "granular_c.c").read_text().replace(m.numpy.SOURCE_HASH, "0" * 64)
-    built = compile_source(model_library_text("granular", old, len(P)), "stale_install")
+    built = compile_source(model_library_text("granular", old, len(P), m.layout.groups), "stale_install")
     (folder / f"_granular_lib{importlib.machinery.EXTENSION_SUFFIXES[0]}").write_bytes(built.read_bytes())
     with pytest.warns(RuntimeWarning, match="was built at install from source 000000000000.*compiling granular_c.c into "
                                             "the cache"):
@@ -294,3 +334,32 @@ def test_a_library_older_than_its_model_is_said_and_the_model_compiled_into_the_
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert Model("granular", directory=folder).c_library().path == lib.path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("older", ["other symgran C", "before the library hash"])
+def test_a_library_built_from_other_c_of_symgran_is_said_and_compiled_again(P, tmp_path, monkeypatch, older):
+    """The record a library carries is the sha256 of all its C text: one built from the same kernels but
+    another text of symgran's own C (native/material_point.c, ...), or from before that record, is
+    not used; the model is compiled into the cache, said."""
+    import importlib.machinery
+    from symgran.native.sources import model_library_digest, model_library_text
+    from symgran.runtime.compile import compile_source
+    monkeypatch.setenv("SYMGRAN_CACHE", str(tmp_path / "cache"))
+    folder = tmp_path / "gen"
+    folder.mkdir()
+    m = _copy_generated(folder)
+    kernels = (folder / "granular_c.c").read_text()
+    digest = model_library_digest("granular", kernels, len(P), m.layout.groups)
+    text = model_library_text("granular", kernels, len(P), m.layout.groups)
+    assert text.count(digest) == 1
+    text = (text.replace(digest, "0" * 64) if older == "other symgran C"
+            else text.replace("granular_library_sha256", "granular_kernels_sha256"))
+    installed = folder / f"_granular_lib{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+    installed.write_bytes(compile_source(text, "older_native").read_bytes())
+    with pytest.warns(RuntimeWarning, match=r"was built at install from another text of granular_c.c \(edited by "
+                                            r"hand\?\) or of symgran's own C .*compiling granular_c.c into the cache"):
+        lib = m.c_library()
+    assert lib.path.is_relative_to(tmp_path / "cache")
+    x, L = np.tile(table5_state(), (2, 1)), np.tile(simple_shear_L(0.7), (2, 1))
+    assert np.allclose(lib.rhs(x, L, P), m.numpy.rhs(x, L, P), rtol=1e-12, atol=1e-300)

@@ -42,11 +42,12 @@ def test_parameter_batch_names_the_index(model, P):
 @pytest.mark.parametrize("x, message", [
     (state(b=(1.0, 1.0, 1.5, 0, 0)), "symmetric positive definite"),
     (np.array([0.99, 1.0, 1.0, 1.1, 0, 0, 0, 0.6]), r"\|det Be_bar - 1\| must be <= 1e-08"),
-    (state(phi_s=0.0), r"phi_s must be in \(0, phi_J\)"),
-    (state(phi_s=0.64), r"phi_s must be in \(0, phi_J\).*phi_J = 0.64"),
-    (state(phi_s=0.7), r"phi_s must be in \(0, phi_J\)"),
-    (state(J_se=0.0), "J_se must be > 0"),
-    (state(J_se=-0.5), "J_se must be > 0"),
+    # the interval the metadata declares, a parameter bound named with its value, and the value got
+    (state(phi_s=0.0), r"phi_s must be in \(0.0, phi_J = 0.64\); got 0.0"),
+    (state(phi_s=0.64), r"phi_s must be in \(0.0, phi_J = 0.64\); got 0.64"),
+    (state(phi_s=0.7), r"phi_s must be in \(0.0, phi_J = 0.64\); got 0.7"),
+    (state(J_se=0.0), r"J_se must be in \(0.0, inf\); got 0.0"),
+    (state(J_se=-0.5), r"J_se must be in \(0.0, inf\); got -0.5"),
 ])
 def test_inadmissible_states(model, P, x, message):
     with pytest.raises(InvalidInputError, match=message):

@@ -57,7 +57,7 @@ def test_at_alpha_one_it_reproduces_the_unedited_model(alpha_model):
     base, edited = Model("granular").numpy, load_generated_module("granular_alpha", "numpy", out)
     assert edited.PARAMETER_NAMES == base.PARAMETER_NAMES + ("alpha",)
     P = np.array(base.PARAMETER_DEFAULTS)
-    X, L = sample_domain(np.random.default_rng(5), 2000, P[base.PARAMETER_NAMES.index("phi_J")])
+    X, L = sample_domain(base, np.random.default_rng(5), 2000, P)
     L[::7] = 0.0                                                   # I = 0: mu = mu1 exactly
     for fn, (args, shapes) in base.C_SIGNATURES.items():
         a, b = _blocks(base, fn, args, X, L, P), _blocks(edited, fn, args, X, L, np.append(P, 1.0))

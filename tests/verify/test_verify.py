@@ -62,7 +62,8 @@ def test_printed_model_fails_dissipation_with_a_confirmed_counterexample(printed
     assert "confirmed at 50 digits" in fals.where
     assert fals.data["high_precision_D"] < 0
     # the rest of the printed model is sound
-    for name in ("unimodularity", "hyperelastic reduction", "det Be preserved", "numpy and CasADi agree"):
+    for name in ("unimodularity", "hyperelastic reduction", "det of the tensor state preserved",
+                 "numpy and CasADi agree"):
         assert printed_results[name].status == PASS
 
 
@@ -139,7 +140,7 @@ def test_hand_edited_wrong_derivative_fails_the_jacobian_check(tmp_path):
              "    jx[..., 7, 7] *= 1.01  # a wrong derivative d(phi_s rate)/d(phi_s)\n"
              "    return f, jx, jl\n")
     target.write_text(text)
-    results = by_name(verify("granular", generated=out, samples=20_000))
+    results = by_name(verify("granular", derivations=default_derivations_dir(), generated=out, samples=20_000))
     assert results["Jacobians vs finite differences"].status == FAIL
     assert "df/dx" in results["Jacobians vs finite differences"].where
     assert results["generated code matches derivation"].status == FAIL
@@ -157,7 +158,7 @@ def test_the_c_check_passes_and_catches_a_hand_edited_c_file(tmp_path, granular_
     start = text.index("void granular_stress(")
     k = text.index("sg_Ti[3] = ", start) + len("sg_Ti[3] = ")
     target.write_text(text[:k] + "1.0001*" + text[k:])       # T12 off by 1e-4
-    results = by_name(verify("granular", generated=out, samples=20_000))
+    results = by_name(verify("granular", derivations=default_derivations_dir(), generated=out, samples=20_000))
     assert results["numpy and generated C agree"].status == FAIL
     assert "stress output 0, entry 3" in results["numpy and generated C agree"].where
     assert results["generated code matches derivation"].status == FAIL
@@ -239,8 +240,7 @@ def test_lemmas_are_proved_and_a_false_lemma_is_not():
 
 def test_sign_procedure_uses_lemmas_and_refuses_what_it_cannot_prove():
     b = sp.symbols("b11 b22 b33 b12 b13 b23", real=True)
-    from symgran.symbolic.states import uniform
-from symgran.symbolic import tensors as t
+    from symgran.symbolic import tensors as t
     B = t.symmetric_from_components(b)
     lemmas = spd_lemmas(B)
     Binv = t.inverse_via_adjugate(B)
@@ -267,21 +267,69 @@ def test_cli_exit_codes_and_json():
     assert "dissipation certificate" in bad.stdout and "fail" in bad.stdout
 
 
-def test_a_model_without_certificate_is_not_proved(tmp_path):
+def plain_model(tensor=True):
+    """A model without a certificate: J (volumetric), a tensor Be (when ``tensor``), phi (internal)."""
     from symgran.symbolic import ModelBuilder
-    from symgran.verify.symbolic import check_dissipation_certificate
+    from symgran.symbolic import tensors as t
+    from symgran.symbolic.states import uniform
     m = ModelBuilder("plain")
-    J = m.scalar_state("J_se", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
-    Be = m.tensor_state("Be", ("b11", "b22", "b33", "b12", "b13", "b23"))
-    phi = m.scalar_state("phi_s", kinematics="internal", lower=0.0, upper=1.0, sample=[uniform(0.1, 0.9)])
+    J = m.scalar_state("J", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
+    names = ("e11", "e22", "e33", "e12", "e13", "e23")
+    Be = m.tensor_state("Be", names) if tensor else t.identity()
+    phi = m.scalar_state("phi", kinematics="internal", lower=0.0, upper=1.0, sample=[uniform(0.1, 0.9)])
     G = m.parameter("G", 1.0, "Pa", lower=0.0, positive=True)
     m.set_density(phi / J)
-    m.set_energy(G * (sp.trace(Be) - 3))
-    Lp = m.L - (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]) / 3 * sp.eye(3)
-    rate = Lp * Be + Be * Lp.T
-    m.set_elastic_rates(J_se=J * (m.L[0, 0] + m.L[1, 1] + m.L[2, 2]),
-                        **{n: rate[i, j] for n, (i, j) in zip(("b11", "b22", "b33", "b12", "b13", "b23"),
-                                                             ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))})
-    r = check_dissipation_certificate(m.build())
-    assert r.status == NOT_PROVED
-    assert B_of(m.build()).shape == (3, 3)
+    m.set_energy(G * (t.trace(Be) - 3) + G * (J - 1) ** 2)
+    Lp = t.dev(m.L)
+    rates = dict(zip(names, t.symmetric_components(t.matmul(Lp, Be) + t.matmul(Be, Lp.T)))) if tensor else {}
+    m.set_elastic_rates(J=J * t.trace(m.L), **rates)
+    return m.build()
+
+
+def test_a_model_without_certificate_is_not_proved():
+    from symgran.verify.symbolic import check_dissipation_certificate, check_hyperelastic_reduction
+    spec = plain_model()
+    r = check_dissipation_certificate(spec)
+    assert r.status == NOT_PROVED and "no certificate" in r.where
+    assert check_hyperelastic_reduction(spec).status == NOT_PROVED
+    assert B_of(spec).shape == (3, 3) and str(B_of(spec)[0, 1]) == "e12"     # the declared tensor's components
+
+
+def test_the_unimodularity_check_reads_the_declared_tensor_and_is_not_run_without_one():
+    from symgran.verify.symbolic import check_unimodularity
+    r = check_unimodularity(plain_model())
+    assert r.status == PASS and "general symmetric invertible Be" in r.detail
+    r = check_unimodularity(plain_model(tensor=False))
+    assert r.status == NOT_RUN and "no unimodular tensor state" in r.where
+    with pytest.raises(ValueError, match="declares no tensor state"):
+        B_of(plain_model(tensor=False))
+
+
+def relaxing_volume(term_sign=1):
+    """J alone relaxing to 1 (no tensor state), with the certificate D = K eta (J - 1)^2 (times ``term_sign``)."""
+    from symgran.symbolic import ModelBuilder
+    from symgran.symbolic import tensors as t
+    from symgran.symbolic.states import uniform
+    m = ModelBuilder("relaxing")
+    J = m.scalar_state("J", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
+    K = m.parameter("K", 1.0, "Pa", lower=0.0, positive=True)
+    eta = m.parameter("eta", 1.0, "1/s", lower=0.0, positive=True)
+    m.set_density(1 / J)
+    m.set_energy(K * (J - 1) ** 2 / 2)
+    m.set_elastic_rates(J=J * t.trace(m.L))
+    m.set_inelastic_rates(J=-eta * (J - 1) * J)
+    e, d = sp.Symbol("e", positive=True), sp.Symbol("d", positive=True)
+    compression, expansion = ("compression", {J: 1 / (1 + e)}), ("expansion", {J: 1 + d})
+    m.set_certificate({"relaxation": term_sign * K * eta * (J - 1) ** 2}, [[compression, expansion]], {},
+                      compression, expansion)
+    return m.build()
+
+
+def test_the_certificate_and_reduction_hold_for_a_model_without_a_tensor_state():
+    from symgran.verify.symbolic import check_dissipation_certificate, check_hyperelastic_reduction
+    spec = relaxing_volume()
+    assert check_hyperelastic_reduction(spec).status == PASS
+    r = check_dissipation_certificate(spec)
+    assert r.status == PASS and r.data["branches"] == ["compression", "expansion"] and r.data["lemmas"] == []
+    wrong = check_dissipation_certificate(relaxing_volume(term_sign=2))
+    assert wrong.status == FAIL and "not identically 0" in wrong.where
