@@ -56,7 +56,8 @@ def test_the_tutorial_runs_and_builds_the_shipped_model(tmp_path):
     csv = list((tmp_path / "out").glob("*.csv"))
     assert len(csv) == 1
     header = csv[0].read_text().splitlines()[0].split(",")
-    assert header[-3:] == ["N1", "D_d", "dissipation"] and "J" in header and "b12" in header
+    assert header[header.index("N1"):header.index("N1") + 3] == ["N1", "D_d", "dissipation"]
+    assert "J" in header and "b12" in header
     mine, shipped = Model("my_maxwell", directory=tmp_path / "gen"), Model("maxwell_neo_hookean")
     assert mine.parameter_names == shipped.parameter_names and len(mine.state_names) == len(shipped.state_names)
     rng = np.random.default_rng(0)

@@ -88,13 +88,14 @@ def _substep(model, x, L_of_u, h, u, fd, P, target, tol, max_iterations):
         L = L_of_u(None)
         res = material_point_update(kernels, x, L, h, P, tangent=False)
         return (res.x[0], None), L, bool(res.converged[0]), res.message
-    scale = max(float(np.max(np.abs(target))), 1e-12)
     for it in range(max_iterations):
         L = L_of_u(u)
         res = material_point_update(kernels, x, L, h, P)
         if not res.converged[0]:
             return (x, u), L, False, f"material-point update: {res.message}"
         R = fd.weights @ res.stress[0] - target
+        # relative to the held targets, or to the stress itself where they are 0 (a stress-free start)
+        scale = max(float(np.max(np.abs(target))), float(np.max(np.abs(res.stress[0]))), 1e-12)
         if np.max(np.abs(R)) <= tol * scale:
             return (res.x[0], u), L, True, ""
         Jac = fd.weights @ res.dT_dL[0] @ fd.E.T

@@ -177,6 +177,8 @@ class ModelSpec:
 
 
 _INPUT_NAMES = tuple(f"L{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
+#: Columns every path writes besides L and the states (symgran.drivers.strain_path); no state may take these names.
+TOOLKIT_COLUMNS = ("t", "T11", "T22", "T33", "T12", "T13", "T23", "p", "J", "gamma", "step", "cycle", "inner_cycle")
 
 
 class ModelBuilder:
@@ -230,12 +232,14 @@ class ModelBuilder:
         return tuple(out)
 
     def _new_names(self, names):
-        taken = {q.name for q in self.states} | {p.name for p in self._parameters} | set(_INPUT_NAMES)
+        taken = ({q.name for q in self.states} | {p.name for p in self._parameters} | set(_INPUT_NAMES)
+                 | set(TOOLKIT_COLUMNS))
         for n in names:
             if not (isinstance(n, str) and n.isidentifier()):
                 raise SpecError(f"state name {n!r} must be a Python identifier")
             if n in taken or names.count(n) > 1:
-                raise SpecError(f"state name {n!r} is already used (states, parameters and L11 ... L33 must differ)")
+                raise SpecError(f"state name {n!r} is already used (states, parameters, L11 ... L33 and the "
+                                f"toolkit's columns {', '.join(TOOLKIT_COLUMNS)} must differ)")
 
     def scalar_state(self, name, doc="", unit="1", *, kinematics, lower=None, upper=None, lower_open=True,
                      upper_open=True, reference=0.0, initial=None, sample=(), smooth=(), aliases=None) -> sp.Symbol:

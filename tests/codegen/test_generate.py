@@ -92,7 +92,7 @@ MISSING_ENERGY = textwrap.dedent("""
     from symgran.symbolic.states import uniform
     def model():
         m = ModelBuilder("bad")
-        m.set_density(m.scalar_state("J", kinematics="volumetric", lower=0.0, sample=[uniform(0.9, 1.1)]))
+        m.set_density(m.scalar_state("Jv", kinematics="volumetric", lower=0.0, sample=[uniform(0.9, 1.1)]))
         return m.build()
 """)
 

@@ -13,7 +13,7 @@ def builder(name="plain", volumetric_rate=None, tensor_rate=True):
     m = ModelBuilder(name)
     G = m.parameter("G", 1.0, "Pa", lower=0.0, positive=True)
     m.parameter("k_max", 2.0, "1", lower=0.0, positive=True)
-    J = m.scalar_state("J", "volume ratio", kinematics="volumetric", lower=0.0, reference=1.0, initial=1.0,
+    J = m.scalar_state("Jv", "volume ratio", kinematics="volumetric", lower=0.0, reference=1.0, initial=1.0,
                        sample=[log_gap(1.0, 1e-6, 0.1), uniform(1.0, 1.2)], aliases={"strain": "1 - strain"})
     B = m.tensor_state("Be", B_NAMES, "elastic distortion")
     k = m.scalar_state("k", "hardening", kinematics="internal", lower=0.5, upper="k_max", lower_open=False,
@@ -21,7 +21,7 @@ def builder(name="plain", volumetric_rate=None, tensor_rate=True):
     trL = sum(m.L[i, i] for i in range(3))
     Lp = t.dev(m.L)
     rates = dict(zip(B_NAMES, t.symmetric_components(t.matmul(Lp, B) + t.matmul(B, Lp.T)))) if tensor_rate else {}
-    m.set_elastic_rates(J=J * trL if volumetric_rate is None else volumetric_rate(J, trL), **rates)
+    m.set_elastic_rates(Jv=J * trL if volumetric_rate is None else volumetric_rate(J, trL), **rates)
     m.set_density(1 / J)
     m.set_energy(J * G * (t.trace(B) - 3) + 0 * k)
     return m
@@ -29,7 +29,7 @@ def builder(name="plain", volumetric_rate=None, tensor_rate=True):
 
 def test_states_keep_the_declaration_order_and_the_groups_their_metadata():
     spec = builder().build()
-    assert [q.name for q in spec.states] == ["J", *B_NAMES, "k"]
+    assert [q.name for q in spec.states] == ["Jv", *B_NAMES, "k"]
     J, B, k = (g.metadata(i) for g, i in zip(spec.groups, (0, 1, 7)))
     assert (J["kinematics"], J["reference"], J["aliases"]) == ("volumetric", 1.0, {"strain": "1 - strain"})
     assert B["kind"] == "unimodular_tensor" and B["index"] == 1 and B["components"] == B_NAMES
@@ -38,7 +38,7 @@ def test_states_keep_the_declaration_order_and_the_groups_their_metadata():
 
 
 def test_an_elastic_rate_that_contradicts_its_kinematics_is_named():
-    with pytest.raises(SpecError, match="elastic rate of 'J' .* kinematics \\(volumetric\\)"):
+    with pytest.raises(SpecError, match="elastic rate of 'Jv' .* kinematics \\(volumetric\\)"):
         builder(volumetric_rate=lambda J, trL: 2 * J * trL).build()
     with pytest.raises(SpecError, match="elastic rate of 'b11' is 0"):
         builder(tensor_rate=False).build()
@@ -69,13 +69,13 @@ def test_a_bound_or_sample_naming_an_unknown_parameter_is_refused():
 
 
 @pytest.mark.parametrize("declare, message", [
-    (lambda m: m.scalar_state("J", kinematics="volumetric", sample=[uniform(0, 1)]), "state name 'J' is already used"),
+    (lambda m: m.scalar_state("Jv", kinematics="volumetric", sample=[uniform(0, 1)]), "state name 'Jv' is already used"),
     (lambda m: m.scalar_state("G", kinematics="internal", sample=[uniform(0, 1)]), "state name 'G' is already used"),
     (lambda m: m.scalar_state("q", kinematics="elastic", sample=[uniform(0, 1)]), "kinematics must be one of"),
     (lambda m: m.scalar_state("q", kinematics="internal"), "needs sample="),
     (lambda m: m.tensor_state("C", ("c1", "c2")), "needs six component names"),
     (lambda m: m.tensor_state("C", [f"c{i}" for i in range(6)]), "at most one unimodular tensor"),
-    (lambda m: m.named_state("rest", {"J": 1.0}), "named state 'rest': give exactly the states"),
+    (lambda m: m.named_state("rest", {"Jv": 1.0}), "named state 'rest': give exactly the states"),
 ])
 def test_bad_declarations_are_named(declare, message):
     with pytest.raises(SpecError, match=message):
@@ -86,3 +86,10 @@ def test_a_model_without_states_is_a_missing_piece():
     m = ModelBuilder("empty")
     with pytest.raises(SpecError, match="missing piece: states"):
         m.build()
+
+
+@pytest.mark.parametrize("name", ["J", "gamma", "p", "T12", "step"])
+def test_a_state_may_not_take_a_toolkit_column_name(name):
+    m = ModelBuilder("plain")
+    with pytest.raises(SpecError, match=f"state name '{name}' is already used .* toolkit's columns"):
+        m.scalar_state(name, kinematics="internal", sample=[uniform(0, 1)])

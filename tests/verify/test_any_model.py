@@ -30,7 +30,7 @@ def model():
     G = m.parameter("G", 2.0, "Pa", lower=0.0, positive=True)
     eta = m.parameter("eta", 0.5, "1/s", lower=0.0, positive=True)
     rho0 = m.parameter("rho0", 3.0, "kg/m^3", lower=0.0, positive=True)
-    J = m.scalar_state("J", "volume ratio", kinematics="volumetric", lower=0.0, reference=1.0, initial=1.0,
+    J = m.scalar_state("Jv", "volume ratio", kinematics="volumetric", lower=0.0, reference=1.0, initial=1.0,
                        sample=[log_gap(1.0, 1e-6, 0.2, "below"), uniform(1.0, 1.3)], smooth=[uniform(0.8, 0.99)])
     C = m.tensor_state("C", ("c11", "c22", "c33", "c12", "c13", "c23"), "elastic distortion")
     trL = sum(m.L[i, i] for i in range(3))
@@ -38,18 +38,18 @@ def model():
     m.set_density(rho0 / J)
     m.set_energy((K * (J - 1) ** 2 / 2 + G * (t.trace(C) - 3) / 2) / rho0)
     names = ("c11", "c22", "c33", "c12", "c13", "c23")
-    m.set_elastic_rates(J=J * trL, **dict(zip(names, t.symmetric_components(t.matmul(Lp, C) + t.matmul(C, Lp.T)))))
+    m.set_elastic_rates(Jv=J * trL, **dict(zip(names, t.symmetric_components(t.matmul(Lp, C) + t.matmul(C, Lp.T)))))
     A = C - 3 / t.trace(t.inverse_via_adjugate(C)) * t.identity()
     m.set_inelastic_rates(**dict(zip(names, t.symmetric_components(-eta * A))))
     m.output("p", -t.trace(m.stress()) / 3, "Pa", "pressure")
     m.output("distortion", t.trace(C) - 3, "1", "tr C - 3")
-    m.singular_point("rest", {{"J": 1.0, "c11": 1.0, "c22": 1.0, "c33": 1.0, "c12": 0.0, "c13": 0.0, "c23": 0.0}})
+    m.singular_point("rest", {{"Jv": 1.0, "c11": 1.0, "c22": 1.0, "c33": 1.0, "c12": 0.0, "c13": 0.0, "c23": 0.0}})
 {declarations}
     return m.build()
 '''
 
-BRANCHES = ('    m.branch("compressed", "J < 1")\n'
-            '    m.branch("expanded", "J > 1")\n'
+BRANCHES = ('    m.branch("compressed", "Jv < 1")\n'
+            '    m.branch("expanded", "Jv > 1")\n'
             '    m.branch("strongly distorted", "distortion > 1")\n'
             '    m.smooth_where("distortion > 1e-5 and p > 0")\n')
 
@@ -61,13 +61,13 @@ from symgran.symbolic.states import uniform
 def model():
     m = ModelBuilder("volume_only", __doc__)
     K = m.parameter("K", 5.0, "Pa", lower=0.0, positive=True)
-    J = m.scalar_state("J", "volume ratio", kinematics="volumetric", lower=0.0, reference=1.0, initial=1.0,
+    J = m.scalar_state("Jv", "volume ratio", kinematics="volumetric", lower=0.0, reference=1.0, initial=1.0,
                        sample=[uniform(0.7, 1.3)])
     m.set_density(1 / J)
     m.set_energy(K * (J - 1) ** 2 / 2)
-    m.set_elastic_rates(J=J * sum(m.L[i, i] for i in range(3)))
+    m.set_elastic_rates(Jv=J * sum(m.L[i, i] for i in range(3)))
     m.output("p", -(m.stress()[0, 0] + m.stress()[1, 1] + m.stress()[2, 2]) / 3, "Pa", "pressure")
-    m.branch("compressed", "J < 1")
+    m.branch("compressed", "Jv < 1")
     return m.build()
 '''
 
@@ -81,9 +81,9 @@ def models(tmp_path_factory):
     texts = {
         "small": SMALL.format(name="small", declarations=BRANCHES),
         "small_unreachable": SMALL.format(name="small_unreachable", declarations=BRANCHES
-                                          + '    m.branch("beyond the sampled J", "J > 2")\n'),
+                                          + '    m.branch("beyond the sampled J", "Jv > 2")\n'),
         "small_never_smooth": SMALL.format(name="small_never_smooth",
-                                           declarations='    m.smooth_where("J > 1 and J < 1")\n'),
+                                           declarations='    m.smooth_where("Jv > 1 and Jv < 1")\n'),
         "volume_only": VOLUME_ONLY,
     }
     for name, text in texts.items():
@@ -130,7 +130,7 @@ def test_a_branch_that_is_never_hit_fails_the_falsification_naming_it(models):
     r = check_falsification(broken, defaults(broken), n=20_000)
     assert r.status == FAIL
     assert r.data["branch_fractions"]["beyond the sampled J"] == 0
-    assert "branches never hit" in r.where and "'beyond the sampled J' (J > 2)" in r.where
+    assert "branches never hit" in r.where and "'beyond the sampled J' (Jv > 2)" in r.where
     assert "compressed" not in r.where
 
 
@@ -138,14 +138,14 @@ def test_a_smooth_where_that_never_holds_fails_the_jacobian_check_naming_it(mode
     broken = module(models, "small_never_smooth")
     r = check_jacobians(broken, defaults(broken), n=5)
     assert r.status == FAIL
-    assert "SMOOTH_WHERE = 'J > 1 and J < 1'" in r.where and "only 0 of" in r.where
+    assert "SMOOTH_WHERE = 'Jv > 1 and Jv < 1'" in r.where and "only 0 of" in r.where
 
 
 def test_without_a_tensor_state_the_tensor_checks_are_not_run_and_say_why(models):
     src, _ = models
     volume = module(models, "volume_only")
     P = defaults(volume)
-    assert volume.STATE_NAMES == ("J",)
+    assert volume.STATE_NAMES == ("Jv",)
     det = check_determinant_rate(volume, P)
     assert det.status == NOT_RUN and det.where == "no unimodular tensor state"
     uni = check_unimodularity(load_model_spec(src / "volume_only.py"))

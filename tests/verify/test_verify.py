@@ -273,7 +273,7 @@ def plain_model(tensor=True):
     from symgran.symbolic import tensors as t
     from symgran.symbolic.states import uniform
     m = ModelBuilder("plain")
-    J = m.scalar_state("J", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
+    J = m.scalar_state("Jv", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
     names = ("e11", "e22", "e33", "e12", "e13", "e23")
     Be = m.tensor_state("Be", names) if tensor else t.identity()
     phi = m.scalar_state("phi", kinematics="internal", lower=0.0, upper=1.0, sample=[uniform(0.1, 0.9)])
@@ -282,7 +282,7 @@ def plain_model(tensor=True):
     m.set_energy(G * (t.trace(Be) - 3) + G * (J - 1) ** 2)
     Lp = t.dev(m.L)
     rates = dict(zip(names, t.symmetric_components(t.matmul(Lp, Be) + t.matmul(Be, Lp.T)))) if tensor else {}
-    m.set_elastic_rates(J=J * t.trace(m.L), **rates)
+    m.set_elastic_rates(Jv=J * t.trace(m.L), **rates)
     return m.build()
 
 
@@ -311,13 +311,13 @@ def relaxing_volume(term_sign=1):
     from symgran.symbolic import tensors as t
     from symgran.symbolic.states import uniform
     m = ModelBuilder("relaxing")
-    J = m.scalar_state("J", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
+    J = m.scalar_state("Jv", kinematics="volumetric", lower=0.0, reference=1.0, sample=[uniform(0.9, 1.1)])
     K = m.parameter("K", 1.0, "Pa", lower=0.0, positive=True)
     eta = m.parameter("eta", 1.0, "1/s", lower=0.0, positive=True)
     m.set_density(1 / J)
     m.set_energy(K * (J - 1) ** 2 / 2)
-    m.set_elastic_rates(J=J * t.trace(m.L))
-    m.set_inelastic_rates(J=-eta * (J - 1) * J)
+    m.set_elastic_rates(Jv=J * t.trace(m.L))
+    m.set_inelastic_rates(Jv=-eta * (J - 1) * J)
     e, d = sp.Symbol("e", positive=True), sp.Symbol("d", positive=True)
     compression, expansion = ("compression", {J: 1 / (1 + e)}), ("expansion", {J: 1 + d})
     m.set_certificate({"relaxation": term_sign * K * eta * (J - 1) ** 2}, [[compression, expansion]], {},
