@@ -1,4 +1,5 @@
 """generate: determinism, drift check, error reporting, and user-defined models."""
+import re
 import os
 import subprocess
 import sys
@@ -35,7 +36,14 @@ def test_regeneration_is_byte_identical_across_processes_and_hash_seeds(tmp_path
     assert r1.returncode == 0 and r2.returncode == 0, r1.stderr + r2.stderr
     for name in ("granular_numpy.py", "granular_casadi.py", "granular_c.c"):
         assert (a / name).read_bytes() == (b / name).read_bytes()
-        assert (a / name).read_bytes() == (default_generated_dir() / name).read_bytes()
+        # the same bytes as generated/, but for where the derivation lies relative to the folder
+        assert _without_derivation((a / name).read_bytes()) == _without_derivation(
+            (default_generated_dir() / name).read_bytes())
+    assert b"DERIVATION = '../derivations/granular.py'" in (default_generated_dir() / "granular_numpy.py").read_bytes()
+
+
+def _without_derivation(text: bytes) -> bytes:
+    return re.sub(rb"^DERIVATION = .*$", b"", text, flags=re.M)
 
 
 def test_header_names_source_hash_versions_and_command():
