@@ -148,8 +148,8 @@ def render_numpy(d: DerivedModel, progs: ProgramSet, head: str, source_hash: str
     parts = [head, f'"""Numpy functions of model {d.spec.name!r} (batch-first; see symgran.codegen.programs)."""\n',
              _NUMPY_PRELUDE, "\n", _metadata(d, source_hash, derivation), _c_signatures(d, progs)]
     funcs = [
-        ("rhs", "Right-hand side f(x, L, p) of (6), (9), (28): shape (..., n_x).", ("x", "L", "p"), progs.rhs),
-        ("rate_parts", "Elastic rate (Gamma = 0, phi_s fixed) and inelastic rate, each (..., n_x).",
+        ("rhs", "Right-hand side f(x, L, p): the declared evolution laws, shape (..., n_x).", ("x", "L", "p"), progs.rhs),
+        ("rate_parts", "Elastic rate (every inelastic mechanism off) and inelastic rate, each (..., n_x).",
          ("x", "L", "p"), progs.rate_parts),
         ("inelastic_jac", "Inelastic rate, its d/dx (..., n_x, n_x) and d/dL (..., n_x, 9) (for the implicit corrector).",
          ("x", "L", "p"), progs.inelastic_jac),
@@ -283,7 +283,7 @@ def build_functions(sym=ca.SX):
 # ---------------------------------------------------------------- C
 #: The programs the C module exports, in order: name, arguments, doc.
 C_FUNCTIONS = (
-    ("rhs", ("x", "L", "p"), "f (n_x) of (6), (9), (28)"),
+    ("rhs", ("x", "L", "p"), "f (n_x): the declared evolution laws"),
     ("rate_parts", ("x", "L", "p"), "elastic rate (n_x), inelastic rate (n_x)"),
     ("inelastic_jac", ("x", "L", "p"), "inelastic rate (n_x), d/dx (n_x x n_x), d/dL (n_x x 9)"),
     ("rhs_jac", ("x", "L", "p"), "f (n_x), df/dx (n_x x n_x), df/dL (n_x x 9)"),
