@@ -13,7 +13,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .rates import FreeDirections
+from .rates import SOLVED, FreeDirections, solve_rates, verdict
 from .strain_path import PathError, partial_trajectory, step_grid
 from ..integrate.material_point import material_point_update
 
@@ -21,8 +21,9 @@ __all__ = ["run_implicit_step"]
 
 
 def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None, samples=2000, total=None,
-                      substeps=20, t0=0.0, J0=1.0, gamma0=0.0, tol=1e-10, max_iterations=30):
-    """One step (a ``StrainStep``) from (t0, x0); returns a Trajectory like the CasADi drivers."""
+                      substeps=20, t0=0.0, J0=1.0, gamma0=0.0, tol=1e-10, max_iterations=30, step_number=1):
+    """One step (a ``StrainStep``) from (t0, x0); returns a Trajectory like the CasADi drivers.
+    ``step_number``: the step's number in messages."""
     ts = ca.SX.sym("t")
     L_t = step.L(ts - t0) if step.clock == "local" else step.L(ts)     # local: time since the step started
     Lp_fun = ca.Function("Lp", [ts], [ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in L_t])])
@@ -50,7 +51,9 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
     h_all, t_starts = np.array(h_all), np.array(t_starts)
     t_mid = (t_starts + 0.5 * h_all).reshape(1, -1)
     Lp_all = np.array(Lp_fun(np.concatenate([[[t0]], t_mid], axis=1))).T         # row 0: t0, then midpoints
-    targets_all = (np.array(target_fun((t_starts + h_all).reshape(1, -1))).T if fd is not None else None)
+    # the held targets at each substep's start and end
+    targets_all = (np.array(target_fun(np.concatenate([t_starts, t_starts[-1:] + h_all[-1:]]).reshape(1, -1))).T
+                   if fd is not None else None)
 
     def L_at(k, u):
         L = Lp_all[k]
@@ -62,12 +65,13 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
         for _ in range(substeps):
             h = h_all[k]
             k += 1
+            where = (lambda t=t, x=x: f"in step {step_number} ({step.label or 'unnamed'}) at t = {float(t)!r}, "
+                                      f"state {x.tolist()}")       # formatted only for a report
             r, L, ok, msg = _substep(model, x, lambda u, k=k: L_at(k, u), h, u, fd, P,
-                                     targets_all[k - 1] if fd is not None else None, tol, max_iterations)
+                                     targets_all[k - 1:k + 1] if fd is not None else None, tol, max_iterations,
+                                     where)
             if not ok:
-                raise PathError(f"implicit step failed in {step.label or 'unnamed'} at t = {float(t)!r} (h = {float(h)!r}), "
-                                f"state {x.tolist()}: {msg}",
-                                partial_trajectory(model, P, T_out, X_out, L_out, S_out))
+                raise PathError(msg, partial_trajectory(model, P, T_out, X_out, L_out, S_out))
             if fd is not None:
                 u = r[1]
             x = r[0]
@@ -81,13 +85,39 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
     return partial_trajectory(model, P, T_out, X_out, L_out, S_out)
 
 
-def _substep(model, x, L_of_u, h, u, fd, P, target, tol, max_iterations):
-    """((x_new, u), L, ok, message) for one substep; Newton on u when quantities are held."""
+def _substep(model, x, L_of_u, h, u, fd, P, targets, tol, max_iterations, where=lambda: ""):
+    """((x_new, u), L, ok, message) for one substep; Newton on u when quantities are held.
+
+    ``targets``: the held targets at the substep's start and end (2, k).  ``message``: the run's
+    report of a failure, naming ``where()``."""
     kernels = model.kernels(fallback="casadi")
+    def failed(why):
+        return f"implicit step failed {where()} (h = {float(h)!r}): {why}"
+
     if fd is None:
         L = L_of_u(None)
         res = material_point_update(kernels, x, L, h, P, tangent=False)
-        return (res.x[0], None), L, bool(res.converged[0]), res.message
+        ok = bool(res.converged[0])
+        return (res.x[0], None), L, ok, "" if ok else failed(res.message)
+    out = _newton_on_u(model, kernels, x, L_of_u, h, u, fd, P, targets[1], tol, max_iterations)
+    if out[2]:
+        return out
+    # decide as the casadi engine does: do freed rates of the rate problem exist at this state?
+    Lp = L_of_u(np.zeros(len(fd.names)))
+    sol = solve_rates(model, x, Lp, fd.names, P, u_guess=u, directions=fd.E,
+                      target_rate=(targets[1] - targets[0]) / h)
+    if sol.status != SOLVED:
+        return out[0], out[1], False, verdict(sol, where())
+    again = _newton_on_u(model, kernels, x, L_of_u, h, sol.u, fd, P, targets[1], tol, max_iterations)
+    if again[2]:
+        return again
+    return again[0], again[1], False, failed(f"{again[3]}, also from the freed rates of the rate problem "
+                                             f"(u = {sol.u.tolist()}, which exist here): the discrete step "
+                                             f"fails; try more substeps")
+
+
+def _newton_on_u(model, kernels, x, L_of_u, h, u, fd, P, target, tol, max_iterations):
+    """Newton on the freed rates u: W T(x_{n+1}(u)) = target, on the consistent tangent."""
     for it in range(max_iterations):
         L = L_of_u(u)
         res = material_point_update(kernels, x, L, h, P)

@@ -25,8 +25,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..runtime.captured import CapturedStderr
 from ..runtime.model import Model
-from .rates import NO_SOLUTION, STRESS_INDEX, FreeDirections, solve_rates
+from .rates import STRESS_INDEX, FreeDirections, solve_rates, verdict
+from . import fold
 from .compiled_ode import Recorder, on_sx_graph, oracle
 from .step_ode import exact_key, remember
 from .strain_path import PathError, externals_for, partial_trajectory, step_grid
@@ -173,7 +175,7 @@ def _shared_step(model, *args) -> _BoundStep:
 
 def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
                    rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=200,
-                   t0=0.0, J0=1.0, gamma0=0.0, graph="auto"):
+                   t0=0.0, J0=1.0, gamma0=0.0, graph="auto", first_step=1):
     """Integrate steps whose L is prescribed except for the rates freed by the held quantities.
 
     ``held`` names stress components (``T11`` ... ``T23``) or ``p``; each frees
@@ -190,7 +192,8 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     points, at each of which the branch is checked; a call restarts IDAS, so
     a larger chunk is faster (Fig. 5: 0.47 s at 40, 0.28 s at 200) and a
     branch switch discards at most one chunk of integration.  ``graph`` is as
-    for :func:`run_strain_path`: what IDAS evaluates.
+    for :func:`run_strain_path`: what IDAS evaluates.  ``first_step``: the number of the
+    first step in messages (a path's own numbering when it runs its steps one at a time).
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
@@ -205,7 +208,7 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True,
             "disable_internal_warnings": True}       # SUNDIALS' warnings: in the failure report, not raw
     total = sum(s.duration for s in steps)
-    run = _Run(model, P, fd, rtol, atol)
+    run = _Run(model, P, fd, rtol, atol, first_step)
     run.record(t0, np.concatenate([x0, [J0, gamma0]]), None, -1)
     state, u = run.X[-1][0], None
     t = float(t0)
@@ -219,11 +222,12 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
 class _Run:
     """Accumulates output and carries one step's branch logic."""
 
-    def __init__(self, model, P, fd, rtol, atol):
-        self.model, self.P, self.fd = model, P, fd
+    def __init__(self, model, P, fd, rtol, atol, first_step=1):
+        self.model, self.P, self.fd, self.first_step = model, P, fd, first_step
         self.rtol, self.atol = rtol, atol
         self.T, self.X, self.L, self.S = [], [], [], []
         self.branch_switches = []
+        self.captured = CapturedStderr()
 
     def record(self, t, x, L, k):
         self.T.append(np.atleast_1d(t))
@@ -260,28 +264,45 @@ class _Run:
         return sol.u, sigma
 
     def _unsolved(self, k, step, t, x, sol):
-        state = x[:self.model.n_x].tolist()
-        where = f"in step {k + 1} ({step.label or 'unnamed'}) at t = {float(t)!r}, state {state}"
-        held = ", ".join(self.fd.names)
-        if sol.status == NO_SOLUTION:
-            return self.fail(f"no velocity gradient satisfies the held {held} {where}: {sol.describe()}")
-        return self.fail(f"the solve for the freed rates of {held} did not converge {where} (a Newton failure; "
-                         f"solvability not decided): {sol.describe()}")
+        return self.fail(verdict(sol, f"in step {self.first_step + k} ({step.label or 'unnamed'}) at t = {float(t)!r}, "
+                                      f"state {x[:self.model.n_x].tolist()}"))
 
     def step(self, k, step, dae, grid, x, u, t):
         dt_out = grid[1] - grid[0] if len(grid) > 1 else grid[0] - t
         probe = 1e-3 * dt_out
+        first = len(self.T) == 1
+        if first:       # the initial row: its prescribed L, kept if no freed rates exist there
+            self.L[0] = np.array(dae.Lp_fun(t)).reshape(1, 9)
         u, sigma = self._decide(k, step, dae, t, x, u, probe)
-        if len(self.T) == 1:                                   # the initial point: its L needs the freed rates
+        if first:       # ... and with the freed rates once they are known
             self.L[0] = np.array(dae.L_fun(t, u)).reshape(1, 9)
         pending = list(grid)
         z = u
         stalled = 0
+        singles = 0          # outputs to integrate one call each: those of a chunk IDAS failed on
         while pending:
             aligned = abs((pending[0] - t) - dt_out) <= 1e-9 * max(dt_out, 1e-300)
-            n = min(dae.chunk, len(pending)) if aligned else 1
+            n = min(dae.chunk, len(pending)) if aligned and not singles else 1
             ts, integ, delta = np.array(pending[:n]), dae.integrator(sigma, n), pending[n - 1] - t
-            X, Z = self._integrate(k, step, dae, integ, sigma, t, x, z, delta)
+            try:
+                X, Z = self._integrate(integ, dae, t, x, z, delta)
+            except RuntimeError as exc:
+                if n > 1:            # IDAS gives nothing of a failed call: keep the outputs before the failure
+                    singles = n
+                    continue
+                if not fold.applies(self.fd, sigma):
+                    raise self._idas_failure(k, step, dae, sigma, t, x, z, delta, exc) from exc
+                # a held pressure: IDAS fails where the margin of the held condition nears zero, so the
+                # step is followed in arc length from the last output, through the near-fold or up to a fold
+                out = self._follow(k, step, dae, sigma, t, x, pending, exc)
+                del pending[:len(out.t)]
+                t, x, z = out.t_stop, out.x_stop, np.array([out.u_stop])
+                if out.reason == "branch":
+                    self.branch_switches.append((float(t), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
+                    z, _ = self._decide(k, step, dae, t, x, z, probe)
+                    sigma = -sigma
+                continue
+            singles = max(singles - 1, 0)
             cs = np.array(dae.c_fun(ts.reshape(1, -1), Z.T)).ravel() if sigma is not None else None
             bad = np.flatnonzero(sigma * cs < -self._c_tol(Z[-1])) if sigma is not None else []
             if len(bad):
@@ -294,7 +315,7 @@ class _Run:
                                              z_prev, ts[j] - t_prev)
                 stalled = stalled + 1 if t_new <= t_prev else 0
                 if stalled > 2:
-                    raise self.fail(f"branch switching at D.I = 0 makes no progress in step {k + 1} "
+                    raise self.fail(f"branch switching at D.I = 0 makes no progress in step {self.first_step + k} "
                                     f"({step.label or 'unnamed'}) at t = {float(t_new)!r}, state "
                                     f"{x[:self.model.n_x].tolist()}: "
                                     f"D.I changes sign within the integration tolerance; tighten rtol")
@@ -314,11 +335,15 @@ class _Run:
         if len(ts):
             self.record(ts, X, np.array(dae.L_fun(np.reshape(ts, (1, -1)), Z.T)).T.reshape(-1, 9), k)
 
-    def _integrate(self, k, step, dae, integ, sigma, t, x, z, delta):
+    def _integrate(self, integ, dae, t, x, z, delta):
+        """(states, freed rates) at the outputs of one IDAS call; IDAS's failure raises RuntimeError,
+        with what SUNDIALS wrote to stderr appended (captured, never printed raw)."""
         try:
-            sol = integ(x0=x, z0=z, p=dae.p_full(self.P, t, delta))
+            with self.captured:
+                sol = integ(x0=x, z0=z, p=dae.p_full(self.P, t, delta))
         except RuntimeError as exc:
-            raise self._idas_failure(k, step, dae, sigma, t, x, z, delta, exc) from exc
+            said = " | ".join(dict.fromkeys(line for line in self.captured.text.splitlines() if line.strip()))
+            raise RuntimeError(f"{str(exc).splitlines()[0]}" + (f" (SUNDIALS: {said})" if said else "")) from exc
         return np.array(sol["xf"]).T, np.array(sol["zf"]).T
 
     def _crossing(self, k, step, dae, single, sigma, t0, x0, z0, width):
@@ -329,33 +354,61 @@ class _Run:
             if hi - lo <= 1e-12 * max(1.0, abs(t0)):
                 break
             mid = 0.5 * (lo + hi)
-            X, Z = self._integrate(k, step, dae, single, sigma, t0, x0, z0, mid)
+            try:
+                X, Z = self._integrate(single, dae, t0, x0, z0, mid)
+            except RuntimeError as exc:
+                raise self._idas_failure(k, step, dae, sigma, t0, x0, z0, mid, exc) from exc
             if sigma * float(dae.c_fun(t0 + mid, Z[-1])) < -self._c_tol(Z[-1]):
                 hi = mid
             else:
                 lo, x_lo, z_lo = mid, X[-1], Z[-1]
         return t0 + lo, x_lo, z_lo
 
-    def _idas_failure(self, k, step, dae, sigma, t, x, z, delta, exc):
-        """Locate the last state IDAS reaches before failing, and decide solvability there."""
+    def _reach(self, dae, sigma, t, x, z, delta, k):
+        """(t, x, u) of the last state IDAS reaches from (t, x) in ``delta`` (bisected; recorded)."""
         single = dae.integrator(sigma)
         lo, x_lo, z_lo = 0.0, x, z
         width = delta
         for _ in range(30):
             width /= 2
             try:
-                sol = single(x0=x_lo, z0=z_lo, p=dae.p_full(self.P, t + lo, width))
+                X, Z = self._integrate(single, dae, t + lo, x_lo, z_lo, width)
             except RuntimeError:
                 continue
             lo += width
-            x_lo, z_lo = np.array(sol["xf"]).ravel(), np.array(sol["zf"]).ravel()
-        t_f = t + lo
+            x_lo, z_lo = X[-1], Z[-1]
         if lo > 0:
-            self.record(t_f, x_lo, np.array(dae.L_fun(t_f, z_lo)).reshape(1, 9), k)
+            self.record(t + lo, x_lo, np.array(dae.L_fun(t + lo, z_lo)).reshape(1, 9), k)
+        return t + lo, x_lo, z_lo
+
+    def _follow(self, k, step, dae, sigma, t, x, pending, exc):
+        """The held pressure followed in arc length from (t, x) over the ``pending`` outputs
+        (``fold.follow``); its rows are recorded, and a fold stops the run with its time."""
+        where = f"in step {self.first_step + k} ({step.label or 'unnamed'})"
+        out = fold.follow(self.model, self.P, self.fd, lambda s: np.array(dae.Lp_fun(s)).ravel(),
+                          dae.target_fun, sigma, t, x, np.array(pending), rtol=max(self.rtol, 1e-10))
+        if len(out.t):
+            self.record(out.t, out.x, out.L, k)
+        held = ", ".join(self.fd.names)
+        if out.reason == "failed":
+            raise self.fail(f"IDAS failed {where} on the {_BRANCH_NAMES[sigma]} branch after t = {float(t)!r}, "
+                            f"and so did following the held {held} in arc length ({out.message}); IDAS: "
+                            f"{str(exc).splitlines()[0]}")
+        if out.reason == "fold":
+            state = out.x_stop[:self.model.n_x].tolist()
+            raise self.fail(f"no velocity gradient satisfies the held {held} beyond t = {out.t_stop!r} {where}, "
+                            f"state {state}: the held condition's slope in D.I (its solvability margin) crosses "
+                            f"zero there, where the freed rate diverges (D.I = {-out.c_stop:.6g} 1/s at the last "
+                            f"evaluation); followed in arc length from t = {float(t)!r}, where IDAS stopped")
+        return out
+
+    def _idas_failure(self, k, step, dae, sigma, t, x, z, delta, exc):
+        """Locate the last state IDAS reaches before failing, and decide solvability there."""
+        t_f, x_lo, z_lo = self._reach(dae, sigma, t, x, z, delta, k)
         sol = self.solve(dae, t_f, x_lo, z_lo)
         if not sol.ok:
             return self._unsolved(k, step, t_f, x_lo, sol)
-        return self.fail(f"IDAS failed in step {k + 1} ({step.label or 'unnamed'}) on the {_BRANCH_NAMES[sigma]} branch "
+        return self.fail(f"IDAS failed in step {self.first_step + k} ({step.label or 'unnamed'}) on the {_BRANCH_NAMES[sigma]} branch "
                          f"after t = {float(t_f)!r}, state {x_lo[:self.model.n_x].tolist()}, where freed rates "
                          f"exist (u = {sol.u.tolist()}; {sol.describe()}); IDAS, whose t is the step's normalised time "
                          f"(t - t_start) / duration: {str(exc).splitlines()[0]}")

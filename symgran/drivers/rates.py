@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["STRESS_INDEX", "FreeDirections", "RateSolution", "solve_rates", "check_piecewise_affine"]
+__all__ = ["STRESS_INDEX", "FreeDirections", "RateSolution", "solve_rates", "check_piecewise_affine", "verdict"]
 
 STRESS_INDEX = {"T11": (0, 0), "T22": (1, 1), "T33": (2, 2), "T12": (0, 1), "T13": (0, 2), "T23": (1, 2)}
 
@@ -135,10 +135,23 @@ class RateSolution:
         for name, b in self.branches.items():
             if not b["converged"]:
                 parts.append(f"{name} branch: Newton did not converge")
+            elif not b["valid"] and "scanned_to" in b:
+                parts.append(f"{name} branch: no root with |D.I| up to {b['scanned_to']:.3g} 1/s")
             else:
                 where = "valid" if b["valid"] else "off its branch"
                 parts.append(f"{name} branch: root at D.I = {-b['c']:.6g} 1/s ({where})")
         return "; ".join(parts)
+
+
+def verdict(sol: RateSolution, where: str) -> str:
+    """The report of an unsolved rate problem, the same for every engine: "no velocity gradient
+    satisfies ..." when it is decided, "did not converge ... not decided" when it is not.  ``where``:
+    "in step N (label) at t = ..., state [...]"."""
+    held = ", ".join(sol.held)
+    if sol.status == NO_SOLUTION:
+        return f"no velocity gradient satisfies the held {held} {where}: {sol.describe()}"
+    return (f"the solve for the freed rates of {held} did not converge {where} (a Newton failure; "
+            f"solvability not decided): {sol.describe()}")
 
 
 def check_piecewise_affine(residual_c, c_scale, rtol=1e-7):
@@ -150,6 +163,30 @@ def check_piecewise_affine(residual_c, c_scale, rtol=1e-7):
         if np.max(np.abs(r2 - 2 * r1 + r0)) > rtol * scale:
             return False
     return True
+
+
+SCAN_RATES = 1e6          # the branch scan's largest |D.I|, in units of the prescribed rates
+SCAN_POINTS = 400         # geometrically spaced |D.I| of the scan
+
+
+def _scan_half_line(values, sigma, h, tol_f):
+    """c = sigma s (s >= 0) of the first root along the half-line, found by a sign change on a
+    geometric grid of s from 1e-12 h to SCAN_RATES h and refined by Brent's method; None if none."""
+    from scipy.optimize import brentq
+    s = np.concatenate([[0.0], np.geomspace(1e-12 * h, SCAN_RATES * h, SCAN_POINTS)])
+    F = values(sigma * s)
+    if not np.all(np.isfinite(F)):
+        F = np.where(np.isfinite(F), F, np.nan)
+    zero = np.flatnonzero(np.abs(F) <= tol_f)
+    change = np.flatnonzero(np.sign(F[:-1]) * np.sign(F[1:]) < 0)
+    first = min([*zero[:1], *change[:1]], default=None)
+    if first is None:
+        return None
+    if first in zero[:1]:
+        return sigma * s[first]
+    root = brentq(lambda si: float(values(np.array([sigma * si]))[0]), s[first], s[first + 1],
+                  xtol=1e-15 * max(s[first + 1], 1e-300), rtol=4 * np.finfo(float).eps, maxiter=200)
+    return sigma * root
 
 
 def _newton(fun, z0, tol_f, max_iter=50):
@@ -255,14 +292,37 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
         jac = J0 @ dL0_du + sigma / h * (np.outer(Fs - F0, dc_du) + c * (Js - J0) @ dL0_du)
         return value, jac
 
+    def extension_values(us, sigma):
+        """The extension's values at a batch of single freed rates (k = 1), for the branch scan."""
+        Ls = L_prescribed[None, :] + us[:, None] * fd.E[0][None, :]
+        L0 = Ls + ((Ls[:, 0] + Ls[:, 4] + Ls[:, 8]) / 3.0)[:, None] * -I3[None, :]
+        xs = np.broadcast_to(x, (len(us), x.size))
+        f0, fs = kern.rhs(xs, L0, P), kern.rhs(xs, L0 - sigma * h / 3.0 * I3[None, :], P)
+        F0, Fs = (f0 @ dTh.T - rate0) / row_scale, (fs @ dTh.T - rate0) / row_scale
+        c = -(Ls[:, 0] + Ls[:, 4] + Ls[:, 8])
+        return (F0 + (c * sigma / h)[:, None] * (Fs - F0))[:, 0]
+
     branches, roots = {}, []
     for name, sigma in (("compaction", 1.0), ("dilation", -1.0)):
         u, ok = _newton(lambda u, sigma=sigma: extension(u, sigma), u0, tol_f)
         c = c_of(L_of(u))
         valid = ok and sigma * c >= -tol_f
         branches[name] = {"converged": ok, "c": float(c), "valid": bool(valid), "u": u}
-        if valid:
-            roots.append(u)
+        if not valid and k == 1:
+            # one freed rate: Newton may stall at a kink of D' or land on a root off the branch, so
+            # the branch's half-line is searched for a sign change instead (a decision up to the scan's
+            # largest rate, SCAN_RATES x the prescribed rates)
+            u_c = lambda c: np.array([(-c - (L_prescribed[0] + L_prescribed[4] + L_prescribed[8])) / w[0]])
+            found = _scan_half_line(lambda cs: extension_values(np.array([u_c(c)[0] for c in cs]), sigma),
+                                    sigma, h, tol_f)
+            branches[name]["scanned_to"] = SCAN_RATES * h
+            if found is not None:
+                u = u_c(found)
+                branches[name].update(converged=True, valid=True, c=float(c_of(L_of(u))), u=u)
+            else:
+                branches[name]["converged"] = True     # decided: no root up to the scanned rate
+        if branches[name]["valid"]:
+            roots.append(branches[name]["u"])
 
     # the condition: the pressure rate along c at the D' of the compaction root, in units of its
     # dilation slope, so that r0 is in 1/s and s+ is (79)'s denominator for held normal stresses

@@ -117,3 +117,75 @@ def test_branch_switching_without_progress_fails_loudly(model, monkeypatch):
                         (t0, x0, z0))
     with pytest.raises(PathError, match="branch switching at D.I = 0 makes no progress in step 3 \\(ramp\\)"):
         run_mixed_path(model, table5_state(mirror=True), _reversal_steps(10.0, 0.75), samples=400)
+
+
+def _squeeze_T22(model, P):
+    """Table 5 squeezed along 1 with T22 held: one freed rate, D22, whose branch Newton stalls at a kink."""
+    from tests.conftest import table5_state
+    L = np.zeros(9)
+    L[0] = -0.01
+    return table5_state(), L
+
+
+def test_one_freed_rate_is_decided_by_scanning_its_branch(model, P):
+    """Newton from u = 0 stalls on the compaction branch; the half-line scan finds its root."""
+    x, L = _squeeze_T22(model, P)
+    sol = solve_rates(model, x, L, held=("T22",), p=P)
+    assert sol.ok and sol.branches["compaction"]["valid"] and "scanned_to" in sol.branches["compaction"]
+    D = L + np.diag([0.0, sol.u[0], 0.0]).ravel()
+    assert -(D[0] + D[4] + D[8]) > 0                         # on the compaction branch
+    _, dT = model.numpy.stress_jac(x, P)
+    T22 = model.numpy.stress(x, P)[1]
+    assert abs(dT[1] @ model.numpy.rhs(x, D, P)) < 1e-10 * abs(T22)     # an independent check of the root
+
+
+def test_a_scan_that_misses_the_root_gives_the_wrong_verdict(model, P, monkeypatch):
+    """The decision above is the scan's: a scan that missed the root would say "none" (so the first
+    test's independent root check is what guards it), Newton alone finds nothing."""
+    monkeypatch.setattr(rates, "_scan_half_line", lambda *a, **k: None)
+    x, L = _squeeze_T22(model, P)
+    sol = solve_rates(model, x, L, held=("T22",), p=P)
+    assert sol.status == NO_SOLUTION and not sol.branches["compaction"]["valid"]
+
+
+def test_one_freed_rate_without_a_root_is_decided_with_the_scanned_bound(model, P):
+    L = simple_shear_L(0.1 * G0)
+    sol = solve_rates(model, AFTER_HOLD, L, held=("p",), p=P)
+    assert sol.status == NO_SOLUTION
+    assert "no root with |D.I| up to" in sol.describe()
+
+
+@pytest.mark.parametrize("held", [("T11", "T22", "T33"), ("p",)])
+def test_both_engines_give_the_same_verdict(model, P, held):
+    """The implicit engine decides solvability as the casadi engine does, in the same words."""
+    from symgran.drivers.implicit_engine import run_implicit_step
+    step = StrainStep(1.0, constant(simple_shear_L(0.1 * G0)), "jump")
+    messages = []
+    for run in (lambda: run_mixed_path(model, AFTER_HOLD, [step], held=held, samples=10),
+                lambda: run_implicit_step(model, AFTER_HOLD, step, P, held=held, samples=10)):
+        with pytest.raises(PathError) as err:
+            run()
+        messages.append(str(err.value))
+    head = f"no velocity gradient satisfies the held {', '.join(held)} in step 1 (jump) at t = 0.0, state ["
+    assert all(m.startswith(head) for m in messages)
+    assert messages[0].split("compaction slope")[1][:10] == messages[1].split("compaction slope")[1][:10]
+
+
+def test_both_engines_run_the_squeeze_with_T22_held(tmp_path):
+    """The path of the issue's report: both engines now find the freed rate and hold T22."""
+    import csv
+    from symgran.cli import main
+    columns = {}
+    for engine in ("casadi", "implicit"):
+        path = tmp_path / f"{engine}.toml"
+        path.write_text(f'engine = "{engine}"\nsamples = 200\n[initial]\nstate = "table5"\n[[step]]\n'
+                        'duration = 0.5\nlabel = "squeeze"\nL11 = -0.01\nT22 = "hold"\n')
+        assert main(["run", str(path), "--out", str(tmp_path), "--no-plots"]) == 0
+        with open(tmp_path / f"{engine}.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        columns[engine] = {k: np.array([float(r[k]) for r in rows]) for k in ("T22", "L22", "phi_s")}
+    for c in columns.values():
+        assert np.ptp(c["T22"]) < 1e-8 * abs(c["T22"][0])
+    # first order in h against the DAE: the freed rate agrees to a few per cent, phi_s closely
+    assert np.allclose(columns["implicit"]["phi_s"], columns["casadi"]["phi_s"], rtol=1e-4)
+    assert np.allclose(columns["implicit"]["L22"][5:], columns["casadi"]["L22"][5:], rtol=5e-2)

@@ -1,0 +1,106 @@
+"""A held pressure through a near-fold, and a fold located (issue 16): ``drivers.fold``."""
+import numpy as np
+import pytest
+
+from symgran.drivers import PathError, StrainStep
+from symgran.drivers.fold import applies, follow
+from symgran.drivers.mixed import run_mixed_path
+from symgran.drivers.rates import FreeDirections
+from tests.examples.test_solvability import AFTER_HOLD, G0
+
+RAMP = 1e-4       # s: the shear rate ramped from 0.01 to 0.21 g0 in this time, faster than compaction follows
+
+
+def _ramp(t):
+    return [0, G0 * (0.01 + 0.2 * t / RAMP), 0, 0, 0, 0, 0, 0, 0]
+
+
+@pytest.mark.slow
+def test_a_held_pressure_gets_through_the_near_fold_where_idas_gives_up(model, P, capfd):
+    """IDAS stops at t = 1.7e-5 s (the margin s+ falls to 1e-3 of its start, the compaction rate
+    reaches ~350 1/s); followed in arc length the state gets through, p held."""
+    traj = run_mixed_path(model, AFTER_HOLD, [StrainStep(RAMP, _ramp, "ramp")], held=("p",), samples=50)
+    assert traj.t[-1] == pytest.approx(RAMP, rel=1e-12) and len(traj.t) == 51
+    p = traj.columns["p"]
+    assert np.ptp(p) < 1e-9 * p[0]
+    assert "linesearch" not in capfd.readouterr().err            # SUNDIALS' chatter is not printed raw
+    # an independent integrator: the implicit engine (backward Euler, first order) with fine substeps
+    from symgran.drivers.implicit_engine import run_implicit_step
+    ref = run_implicit_step(model, AFTER_HOLD, StrainStep(RAMP, _ramp, "ramp"), P, held=("p",), samples=50,
+                            substeps=400)
+    dphi, dphi_ref = traj.x[:, 7] - AFTER_HOLD[7], ref.x[:, 7] - AFTER_HOLD[7]
+    assert np.max(np.abs(dphi - dphi_ref)) < 2e-3 * np.max(np.abs(dphi_ref))
+    assert dphi[-1] > 4e-3                                         # it compacted a lot, fast
+
+
+class _Toy:
+    """A stand-in model with an analytic fold: states (q, m), q held (its 'stress' is q itself).
+    dq/dt = -1 + m c and dm/dt = -K c with c = -D.I: the held q needs c = 1/m, so that
+    m^2 = m0^2 - 2 K t and the margin m reaches zero at t* = m0^2 / (2 K)."""
+
+    n_x = 2
+    stress_names = ("T11", "T22", "T33", "T12", "T13", "T23")
+
+    def __init__(self, K):
+        self.K = K
+
+    def kernels(self):
+        return self
+
+    def rhs(self, x, L, P):
+        c = -(L[0] + L[4] + L[8])
+        return np.array([-1.0 + x[1] * max(c, 0.0), -self.K * max(c, 0.0)])
+
+    def stress_jac(self, x, P):
+        dT = np.zeros((6, 2))
+        dT[:3, 0] = -1.0                # p = q
+        return None, dT
+
+
+@pytest.mark.parametrize("m0, K", [(0.3, 1.0), (1.0, 0.8)])
+def test_a_fold_is_located_to_1e_minus_6_of_the_step(m0, K):
+    toy = _Toy(K)
+    fd = FreeDirections.for_held(("p",), toy.stress_names)
+    assert applies(fd, 1.0) and not applies(fd, None)
+    duration = 1.0
+    outputs = np.linspace(0.0, duration, 101)[1:]
+    out = follow(toy, None, fd, lambda t: np.zeros(9), lambda t: (0.0, 0.0), 1.0, 0.0,
+                 np.array([1.0, m0, 1.0, 0.0]), outputs)
+    t_star = m0 ** 2 / (2 * K)
+    assert out.reason == "fold"
+    assert abs(out.t_stop - t_star) < 1e-6 * duration
+    assert np.all(out.t < t_star) and len(out.t) == np.sum(outputs < t_star)
+    m = out.x[:, 1]
+    np.testing.assert_allclose(m, np.sqrt(m0 ** 2 - 2 * K * out.t), rtol=1e-7)
+    np.testing.assert_allclose(out.x[:, 0], 1.0, rtol=1e-9)       # q held
+
+
+def test_without_a_fold_the_follower_reaches_the_end():
+    """K < 0: compaction raises the margin, no fold; the follower reaches the last output (so the
+    test above fails on a model without a fold)."""
+    toy = _Toy(-1.0)
+    fd = FreeDirections.for_held(("p",), toy.stress_names)
+    outputs = np.linspace(0.0, 1.0, 11)[1:]
+    out = follow(toy, None, fd, lambda t: np.zeros(9), lambda t: (0.0, 0.0), 1.0, 0.0,
+                 np.array([1.0, 0.3, 1.0, 0.0]), outputs)
+    assert out.reason == "end" and len(out.t) == 10
+    np.testing.assert_allclose(out.x[:, 1], np.sqrt(0.09 + 2 * out.t), rtol=1e-7)
+
+
+@pytest.mark.slow
+def test_a_fold_in_a_run_is_reported_as_no_velocity_gradient(model, P, monkeypatch):
+    """The run's report of the follower's fold: the verdict, the time, no IDAS failure."""
+    import symgran.drivers.fold as fold
+    real = fold.follow
+
+    def folding(*args, **kw):
+        out = real(*args, **kw)
+        out.reason, out.t_stop = "fold", float(out.t[-1]) if len(out.t) else args[6]
+        return out
+    monkeypatch.setattr(fold, "follow", folding)
+    with pytest.raises(PathError) as err:
+        run_mixed_path(model, AFTER_HOLD, [StrainStep(RAMP, _ramp, "ramp")], held=("p",), samples=50)
+    msg = str(err.value)
+    assert msg.startswith("no velocity gradient satisfies the held p beyond t = ")
+    assert "in step 1 (ramp)" in msg and "solvability margin) crosses zero there" in msg
+    assert err.value.partial.t[-1] == pytest.approx(RAMP, rel=1e-9)

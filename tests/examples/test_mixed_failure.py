@@ -1,0 +1,67 @@
+"""A failed IDAS call loses nothing: every output reached before the failure is kept (issue 16)."""
+import numpy as np
+import pytest
+
+import symgran.drivers.mixed as mixed
+from symgran.drivers import PathError, StrainStep, constant
+from symgran.drivers.mixed import run_mixed_path
+from tests.conftest import simple_shear_L, table5_state
+
+G0 = 0.758618
+RATE = 0.01 * G0     # a solvable shear rate from the Table-5 state
+
+
+def _failing_after(t_fail, n_params):
+    """A stand-in for ``_Step.integrator``: the real IDAS, but any call whose interval reaches past
+    ``t_fail`` raises as IDAS does, so that what the run keeps can be read off."""
+    real = mixed._Step.integrator
+
+    def integrator(self, sigma, n_out=1):
+        integ = real(self, sigma, n_out)
+
+        def call(x0, z0, p):
+            t_a, delta = float(p[n_params]), float(p[n_params + 1])
+            if t_a + delta > t_fail + 1e-12:
+                raise RuntimeError("Error in Function::call for 'mixed' [IdasInterface]: IDA_CONV_FAIL")
+            return integ(x0=x0, z0=z0, p=p)
+        return call
+    return integrator
+
+
+@pytest.mark.parametrize("t_fail", [0.013, 0.5, 0.9991])
+def test_a_failed_idas_call_keeps_the_outputs_before_it(model, P, monkeypatch, t_fail):
+    steps = [StrainStep(1.0, constant(simple_shear_L(RATE)), "shear")]
+    whole = run_mixed_path(model, table5_state(), steps, samples=1000, chunk=200)
+    monkeypatch.setattr(mixed._Step, "integrator", _failing_after(t_fail, len(P)))
+    model.built_steps.clear()         # the failing stand-in must not be shared with other tests' runs
+    try:
+        with pytest.raises(PathError) as err:
+            run_mixed_path(model, table5_state(), steps, samples=1000, chunk=200)
+    finally:
+        model.built_steps.clear()
+    msg = str(err.value)
+    assert msg.startswith("IDAS failed in step 1 (shear) on the ") and "IDA_CONV_FAIL" in msg
+    part = err.value.partial
+    grid = whole.t[whole.t <= t_fail + 1e-12]
+    # every output before the failure (the chunk of 200 it was in, too) and the last state reached
+    np.testing.assert_array_equal(part.t[:len(grid)], grid)
+    assert len(part.t) == len(grid) + 1 and grid[-1] < part.t[-1] <= t_fail + 1e-12
+    assert t_fail - part.t[-1] < 1e-6
+    for name in ("T11", "T12", "phi_s"):
+        np.testing.assert_allclose(part.columns[name][:len(grid)], whole.columns[name][:len(grid)],
+                                   rtol=1e-8, atol=1e-8 * np.ptp(whole.columns[name]))
+    # the last row carries the prescribed shear rate, not zero
+    assert part.columns["L12"][-1] == pytest.approx(RATE, rel=1e-12)
+
+
+def test_a_failure_at_the_start_keeps_the_prescribed_L_in_the_initial_row(model, P, monkeypatch):
+    monkeypatch.setattr(mixed, "solve_rates", lambda *a, **k: _unsolved())
+    with pytest.raises(PathError) as err:
+        run_mixed_path(model, table5_state(), [StrainStep(1.0, constant(simple_shear_L(RATE)), "shear")])
+    assert "did not converge" in str(err.value)
+    assert err.value.partial.columns["L12"][0] == pytest.approx(RATE, rel=1e-12)
+
+
+def _unsolved():
+    from symgran.drivers.rates import NEWTON_FAILED, RateSolution
+    return RateSolution(NEWTON_FAILED, None, float("nan"))
