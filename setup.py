@@ -7,6 +7,8 @@ CSV formatter ``symgran/native/_shortest_decimal``.  The texts come from
 built here and one built into the cache hold the same code.  The libraries are loaded with ctypes
 and casadi.external, not imported, so they export no Python module.  Each extension is optional:
 an install without a C compiler succeeds, and symgran then runs on numpy and CasADi SX, said once.
+Beside each library built is the sha256 of its bytes (``<library>.sha256``), which the loaders
+check before dlopen: a truncated or replaced library is said and compiled again, never loaded.
 """
 import importlib.util
 from pathlib import Path
@@ -55,6 +57,19 @@ class BuildLibraries(build_ext):
             ext.extra_compile_args = list(UNIX_FLAGS)
             ext.libraries = ["m"]
         super().build_extension(ext)
+        # the built file (in build_lib: a wheel takes it with its record); not reached when an optional
+        # extension fails to build, so no record ever vouches for bytes this build did not make
+        _native_sources().write_record(Path(self.get_ext_fullpath(ext.name)))
+
+    def copy_extensions_to_source(self):
+        """An editable install copies each built library into the source tree: its record is of that copy."""
+        super().copy_extensions_to_source()
+        ns = _native_sources()
+        for ext in self.extensions:
+            built = Path(self.build_lib) / self.get_ext_filename(self.get_ext_fullname(ext.name))
+            in_place = Path(self.get_ext_fullpath(ext.name))        # self.inplace is set here
+            if built.is_file() and in_place.is_file():     # copied now (an older in-place file keeps its own)
+                ns.write_record(in_place)
 
     def get_export_symbols(self, ext):
         return []            # C libraries, not Python modules: no PyInit_ to export

@@ -15,19 +15,26 @@ The package build (``setup.py``) compiles both for the models that ship, beside 
 that nothing is compiled at first use; ``runtime.compile`` builds the same texts into the cache for
 a model in a user folder, or for a packaged model regenerated after the install.  This module uses
 the standard library only: the build loads it by path, before numpy or symgran are importable.
+
+Beside every library that either builds is a record of its bytes' sha256 (``<library>.sha256``,
+``write_record``), and a library is loaded only when its bytes match it (``record_mismatch``): a
+truncated or replaced library would be dlopen'ed, and may crash the interpreter (SIGBUS).
 """
 from __future__ import annotations
 
 import ast
 import hashlib
 import importlib.machinery
+import os
 from pathlib import Path
 
-__all__ = ["CSV_STEM", "csv_formatter_text", "installed_library", "model_library_digest", "model_library_stem",
-           "model_library_text", "parameter_count", "state_defines", "state_groups"]
+__all__ = ["CSV_STEM", "RECORD_SUFFIX", "csv_formatter_text", "file_digest", "installed_library",
+           "model_library_digest", "model_library_stem", "model_library_text", "parameter_count", "record_mismatch",
+           "record_path", "state_defines", "state_groups", "write_record"]
 
 HERE = Path(__file__).resolve().parent
 CSV_STEM = "shortest_decimal"
+RECORD_SUFFIX = ".sha256"
 
 
 def model_library_stem(model_name: str) -> str:
@@ -124,4 +131,50 @@ def installed_library(folder: Path, stem: str) -> Path | None:
         path = Path(folder) / f"_{stem}{suffix}"
         if path.exists():
             return path
+    return None
+
+
+# -- the integrity record beside a library ---------------------------------------------------------
+
+def file_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def record_path(lib: Path) -> Path:
+    """Where the sha256 of ``lib``'s bytes is recorded: ``<lib>.sha256`` beside it."""
+    lib = Path(lib)
+    return lib.with_name(lib.name + RECORD_SUFFIX)
+
+
+def write_record(lib: Path, of: Path | None = None) -> Path:
+    """Records beside ``lib`` the sha256 of the bytes of ``of`` (default: ``lib`` itself; the cache
+    records a library's bytes before it renames them into place).  Written under this process's own
+    name and renamed, so a reader sees the old record or the new one, never a partial one."""
+    record = record_path(lib)
+    tmp = record.with_name(f"{record.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(file_digest(of if of is not None else lib) + "\n")
+        os.replace(tmp, record)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return record
+
+
+def record_mismatch(lib: Path) -> str | None:
+    """None when ``lib``'s bytes are those its record names (check before loading it); else why not,
+    as the end of a sentence that names the library."""
+    record = record_path(lib)
+    try:
+        recorded = record.read_text().strip()
+    except FileNotFoundError:
+        return f"has no integrity record ({record.name})"
+    except (OSError, UnicodeDecodeError) as exc:
+        return f"has an unreadable integrity record {record.name} ({getattr(exc, 'strerror', None) or exc})"
+    try:
+        actual = file_digest(lib)
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    if recorded != actual:
+        return f"does not match its integrity record {record.name} (truncated or replaced since it was built)"
     return None

@@ -48,13 +48,23 @@ def _text_of(lib, model_name, what):
 
 
 def _model_library(model, src: Path, compiler):
-    """(path, handle) of the model's library: the one built at install when it was built from this
-    very C text, else the text compiled into the cache now (said, when an installed one is older)."""
+    """(path, handle) of the model's library: the one built at install when its bytes match the record
+    the build wrote beside it and it was built from this very C text, else the text compiled into the
+    cache now (said, when an installed one is damaged or older)."""
     from .compile import CompileError, compile_source, load_library
-    from ..native.sources import installed_library, model_library_digest, model_library_stem, model_library_text
+    from ..native.sources import (installed_library, model_library_digest, model_library_stem, model_library_text,
+                                  record_mismatch)
     stem, text = model_library_stem(model.name), src.read_text()
     n_p, groups = len(model.parameter_names), model.layout.groups
     installed = installed_library(src.parent, stem) if compiler is None else None
+    if installed is not None:
+        # checked before dlopen: a truncated library may crash the interpreter (SIGBUS) as it loads
+        why = record_mismatch(installed)
+        if why is not None:
+            warnings.warn(f"symgran: {installed} {why}; it is not loaded: compiling {src.name} into the cache "
+                          f"instead (`pip install -e .`, or reinstalling symgran, builds it again with its record)",
+                          RuntimeWarning, stacklevel=4)
+            installed = None
     if installed is not None:
         try:
             lib = load_library(installed)

@@ -20,6 +20,9 @@ import stat
 import warnings
 from pathlib import Path
 
+# the integrity record, shared with the package build (setup.py), which writes one beside each library it builds
+from ..native.sources import record_mismatch, write_record
+
 __all__ = ["CompileError", "cache_dir", "checked_cache_dir", "casadi_c_text", "compile_source", "compile_functions",
            "find_compiler", "load_library", "CFLAGS", "UNSAFE_FLAGS"]
 
@@ -34,7 +37,6 @@ class CompileError(RuntimeError):
 
 # flags that would let the compiler break IEEE semantics, on which the guards' branch selection relies
 UNSAFE_FLAGS = ("-ffast-math", "-Ofast", "-funsafe-math-optimizations", "-ffinite-math-only")
-RECORD_SUFFIX = ".sha256"
 
 
 def cache_dir() -> Path:
@@ -77,17 +79,9 @@ def find_compiler(compiler: str | None = None) -> list:
     return words
 
 
-def _digest_of(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _verified(lib: Path) -> bool:
     """The library's bytes are those recorded when it was built (checked before it is ever loaded)."""
-    record = lib.with_name(lib.name + RECORD_SUFFIX)
-    try:
-        return record.read_text().strip() == _digest_of(lib)
-    except OSError:
-        return False
+    return record_mismatch(lib) is None
 
 
 def compile_source(c_text, stem: str, compiler: str | None = None, key: str | None = None, link=(),
@@ -139,16 +133,13 @@ def compile_source(c_text, stem: str, compiler: str | None = None, key: str | No
             raise CompileError(f"compiling {src} failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
         with open(tmp_lib, "rb+") as fh:
             os.fsync(fh.fileno())
-        record = lib.with_name(lib.name + RECORD_SUFFIX)
-        tmp_record = record.with_name(record.name + f".tmp{os.getpid()}")
-        tmp_record.write_text(_digest_of(tmp_lib) + "\n")
-        os.replace(tmp_record, record)
+        write_record(lib, of=tmp_lib)
         os.replace(tmp_lib, lib)        # atomic; the record of these bytes is already in place
         os.replace(src, folder / f"{stem}.c")  # kept beside the library, for the curious and for debuggers
     except OSError as exc:
         raise CompileError(f"cannot write the library {lib}: {exc.strerror}") from exc
     finally:
-        for leftover in (src, tmp_lib, lib.with_name(lib.name + RECORD_SUFFIX + f".tmp{os.getpid()}")):
+        for leftover in (src, tmp_lib):      # (write_record removes its own temporary)
             if leftover.exists():
                 leftover.unlink()
         if not lib.exists() and folder.is_dir() and not any(folder.iterdir()):

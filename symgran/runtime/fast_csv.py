@@ -20,12 +20,21 @@ __all__ = ["csv_rows", "repr_many"]
 
 @functools.lru_cache(maxsize=None)
 def _library():
-    """The formatter built at install (``symgran.native.sources``), else compiled into the cache now."""
+    """The formatter built at install (``symgran.native.sources``) when its bytes match the record the
+    build wrote beside it, else compiled into the cache now."""
     from .compile import CompileError, compile_source, load_library
-    from ..native.sources import CSV_STEM, HERE, csv_formatter_text, installed_library
+    from ..native.sources import CSV_STEM, HERE, csv_formatter_text, installed_library, record_mismatch
+    installed = installed_library(HERE, CSV_STEM)
+    if installed is not None:
+        # checked before dlopen: a truncated library may crash the interpreter (SIGBUS) as it loads
+        why = record_mismatch(installed)
+        if why is not None:
+            warnings.warn(f"symgran: {installed} {why}; it is not loaded: the CSV formatter is compiled into the "
+                          f"cache instead (`pip install -e .`, or reinstalling symgran, builds it again with its "
+                          f"record)", RuntimeWarning, stacklevel=3)
+            installed = None
     try:
-        path = installed_library(HERE, CSV_STEM) or compile_source(csv_formatter_text(), CSV_STEM)
-        lib = load_library(path)
+        lib = load_library(installed or compile_source(csv_formatter_text(), CSV_STEM))
     except CompileError as exc:
         warnings.warn(f"symgran: {exc}; CSV values are formatted in Python instead (slower)", RuntimeWarning,
                       stacklevel=3)

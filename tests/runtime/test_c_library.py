@@ -8,6 +8,7 @@ from symgran.runtime.compile import CompileError
 from symgran.codegen.generate import default_generated_dir
 from symgran.runtime import Model
 from symgran.runtime.c_library import CLibrary, c_source_path
+from symgran.native.sources import write_record
 from symgran.verify.numerical import C_AGREEMENT, entry_scale
 from tests.conftest import random_states, simple_shear_L, table5_state
 
@@ -321,7 +322,9 @@ def test_a_library_older_than_its_model_is_said_and_the_model_compiled_into_the_
     m = _copy_generated(folder)
     old = (folder / "granular_c.c").read_text().replace(m.numpy.SOURCE_HASH, "0" * 64)
     built = compile_source(model_library_text("granular", old, len(P), m.layout.groups), "stale_install")
-    (folder / f"_granular_lib{importlib.machinery.EXTENSION_SUFFIXES[0]}").write_bytes(built.read_bytes())
+    planted = folder / f"_granular_lib{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+    planted.write_bytes(built.read_bytes())
+    write_record(planted)          # as the package build does: intact, but from an older source
     with pytest.warns(RuntimeWarning, match="was built at install from source 000000000000.*compiling granular_c.c into "
                                             "the cache"):
         lib = m.c_library()
@@ -357,6 +360,7 @@ def test_a_library_built_from_other_c_of_symgran_is_said_and_compiled_again(P, t
             else text.replace("granular_library_sha256", "granular_kernels_sha256"))
     installed = folder / f"_granular_lib{importlib.machinery.EXTENSION_SUFFIXES[0]}"
     installed.write_bytes(compile_source(text, "older_native").read_bytes())
+    write_record(installed)        # as the package build does: intact, but from other C
     with pytest.warns(RuntimeWarning, match=r"was built at install from another text of granular_c.c \(edited by "
                                             r"hand\?\) or of symgran's own C .*compiling granular_c.c into the cache"):
         lib = m.c_library()

@@ -57,6 +57,94 @@ def test_a_cache_others_may_write_or_own_is_refused_and_the_kernels_fall_back(ca
         os.chown(cache, 0, 0)
 
 
+NOBODY = 65534
+# Run as root, the scenario first drops to nobody: root writes a folder whatever its mode.  It keeps one
+# capability, CAP_DAC_READ_SEARCH (read any file; write none that nobody may not), across the exec, because
+# the interpreter may live where nobody cannot read it (a pyenv under /root, mode 0700, as in CI).
+AS_NOBODY = r"""
+import ctypes, os, sys
+libc = ctypes.CDLL(None, use_errno=True)
+read_search = 1 << 2                                    # CAP_DAC_READ_SEARCH
+libc.prctl(8, 1, 0, 0, 0)                               # PR_SET_KEEPCAPS: the permitted set outlives setuid
+os.setgroups([])
+os.setgid(65534)
+os.setuid(65534)                                        # real, effective and saved: no way back to root
+class Header(ctypes.Structure):
+    _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+class Data(ctypes.Structure):
+    _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32), ("inheritable", ctypes.c_uint32)]
+sets = (Data * 2)(Data(read_search, read_search, read_search), Data(0, 0, 0))
+if libc.capset(ctypes.byref(Header(0x20080522, 0)), sets) == 0:    # _LINUX_CAPABILITY_VERSION_3
+    libc.prctl(47, 2, 2, 0, 0)                          # PR_CAP_AMBIENT_RAISE: kept across the exec
+assert (os.getuid(), os.geteuid(), os.getgid()) == (65534, 65534, 65534)
+os.execv(sys.executable, [sys.executable, *sys.argv[1:]])
+"""
+
+
+def _symgran_as_a_user(argv, home, cache):
+    """``python -m symgran argv`` as a user who is not root (as nobody when this is root), with HOME and
+    SYMGRAN_CACHE pointing at ``home`` and ``cache``."""
+    import subprocess
+    import sys
+    launcher = [sys.executable, "-c", AS_NOBODY] if os.getuid() == 0 else [sys.executable]
+    env = dict(os.environ, HOME=str(home), SYMGRAN_CACHE=str(cache), PYTHONDONTWRITEBYTECODE="1")
+    return subprocess.run([*launcher, "-m", "symgran", *map(str, argv)], capture_output=True, text=True, env=env,
+                          cwd=home, timeout=600)
+
+
+def test_an_empty_read_only_cache_computes_anyway_and_says_why_as_a_user():
+    """A cache the user may not write (mode 0500, the user's own): a model in a user folder, which would
+    be compiled into it, computes on the numpy kernels, said once, with no PermissionError traceback.
+    Not root (root writes it anyway): as root the run is made as nobody.  The same run with the cache
+    made writable compiles into it, which shows that the first one met a folder it could not write."""
+    import csv
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from symgran.codegen.generate import default_generated_dir
+    name = "maxwell_neo_hookean"
+    example = Path(__file__).resolve().parents[2] / "examples" / "paths" / f"{name}_simple_shear.toml"
+    # not under pytest's tmp_path, whose folders are the invoking user's alone (0700)
+    with tempfile.TemporaryDirectory(prefix="symgran_read_only_") as base:
+        base = Path(base)
+        os.chmod(base, 0o755)
+        home, gen, cache = base / "home", base / "gen", base / "home" / "cache"
+        for folder in (home, gen, cache, home / "out_read_only", home / "out_writable"):
+            folder.mkdir()
+        for suffix in ("_numpy.py", "_c.c", "_casadi.py"):
+            shutil.copy(default_generated_dir() / f"{name}{suffix}", gen / f"{name}{suffix}")
+        if os.getuid() == 0:
+            for p in (home, *home.iterdir(), gen, *gen.iterdir()):
+                os.chown(p, NOBODY, NOBODY)
+        os.chmod(cache, 0o500)
+        try:
+            argv = ["run", example, "--generated", gen, "--no-plots", "--out"]
+            ro = _symgran_as_a_user([*argv, home / "out_read_only"], home, cache)
+            assert ro.returncode == 0, ro.stderr
+            assert "Traceback" not in ro.stderr and "PermissionError" not in ro.stderr, ro.stderr
+            assert ro.stderr.count(f"the compiled-library cache {cache} is not writable (set SYMGRAN_CACHE); using the "
+                                   f"generated numpy kernels instead") == 1, ro.stderr
+            assert list(cache.iterdir()) == []
+            os.chmod(cache, 0o700)
+            rw = _symgran_as_a_user([*argv, home / "out_writable"], home, cache)
+            assert rw.returncode == 0 and "Traceback" not in rw.stderr, rw.stderr
+            assert "not writable" not in rw.stderr, rw.stderr
+            assert [p.name.startswith(f"{name}_lib_") for p in cache.iterdir()] == [True]
+            if os.getuid() == 0:                        # written by nobody, not by root
+                assert all(p.stat().st_uid == NOBODY for p in cache.rglob("*"))
+            tables = []
+            for out in ("out_read_only", "out_writable"):
+                with open(home / out / f"{example.stem}.csv", newline="") as fh:
+                    rows = list(csv.reader(fh))
+                tables.append((rows[0], np.array(rows[1:], dtype=float)))
+            (head_ro, ro_values), (head_rw, rw_values) = tables
+            assert head_ro == head_rw and ro_values.shape == rw_values.shape and len(ro_values) > 1
+            np.testing.assert_allclose(ro_values, rw_values, rtol=1e-9, atol=1e-9)
+        finally:
+            os.chmod(cache, 0o700)
+
+
 def test_a_cache_path_that_is_a_file_is_named(tmp_path, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("")
