@@ -1,8 +1,8 @@
 """Load paths as data: Python objects or TOML files, run on the drivers (docs/load-paths.md)."""
-from .runner import DEFAULT_ENGINE, ENGINES, PathResult, initial_state, run_path
+from .runner import DEFAULT_ENGINE, ENGINES, ExpressionDomainError, PathResult, initial_state, run_path
 from .spec import Block, Constant, Expression, Hold, Path, PathSpecError, Ramp, RampTo, Rate, Repeat, Step, Table
 from .toml_reader import parse_path, read_path
 
 __all__ = ["Block", "Constant", "Expression", "Hold", "Path", "PathSpecError", "Ramp", "RampTo", "Rate", "Repeat", "Step",
            "Table", "parse_path", "read_path", "run_path", "initial_state", "PathResult", "ENGINES",
-           "DEFAULT_ENGINE"]
+           "DEFAULT_ENGINE", "ExpressionDomainError"]

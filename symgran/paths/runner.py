@@ -29,10 +29,11 @@ from ..drivers.implicit_engine import run_implicit_step
 from ..drivers.strain_path import StrainSegments, mass_of, partial_trajectory, state_violation
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
+from .expressions import _short
 from .progress import Progress
 from .spec import ENGINE_NAMES, L_NAMES, Expression, Path, PathSpecError, Repeat, Table
 
-__all__ = ["ENGINES", "DEFAULT_ENGINE", "PathResult", "run_path", "initial_state"]
+__all__ = ["ENGINES", "DEFAULT_ENGINE", "PathResult", "ExpressionDomainError", "run_path", "initial_state"]
 
 #: casadi: CVODES (strain-rate steps) and the IDAS DAE (held quantities), adaptive, compiled graphs.
 #: implicit: fixed substeps of the material-point update (first order; the update an FE code embeds).
@@ -122,6 +123,69 @@ def _check_J(step, pieces_L, t_step, t_a, t_b, J_now, label):
                             f"there is {J_now!r}; a prescribed J(t) must continue the path")
 
 
+class ExpressionDomainError(PathError):
+    """A prescribed expression that leaves its domain at a time its step reaches (``sqrt(1 - t)``
+    past t = 1, a J(t) that reaches 0): a failed run, found before the sub-step is integrated.
+    ``key`` names the prescribed component."""
+
+    def __init__(self, message, partial, key):
+        super().__init__(message, partial)
+        self.key = key
+
+
+DENSE_POINTS = 1024     # points between two outputs scanned for the expression behind a failed integration
+
+
+def _output_grid(t_a, width, n_out):
+    """The n_out output times of a sub-step [t_a, t_a + width], its start excluded."""
+    return t_a + width * np.arange(1, n_out + 1) / n_out
+
+
+def _expression_function(v, key, cache):
+    """(t, t_start) -> [value (, the rate J'/(3J) for J)] of one Expression, built once per run."""
+    f = cache.get((key, v))
+    if f is None:
+        ts, t0 = ca.SX.sym("t"), ca.SX.sym("t_start")
+        value = v.expr(ts, t0, None)
+        value = ca.SX(value) if isinstance(value, float) else value
+        out = [value, ca.jacobian(value, ts) / value / 3] if key == "J" else [value]   # as _L_function
+        f = cache[(key, v)] = ca.Function("prescribed", [ts, t0], [ca.vertcat(*out)])
+    return f
+
+
+def _domain_violation(pieces_L, t_step, times, cache):
+    """(key, message) for the first of ``times`` (ascending) where an expression of the sub-step is
+    not a finite real number (J: also not > 0, or without a finite rate), else None.
+
+    Constants, ramps and tables are checked finite when read; an expression of t can leave its
+    domain only where it is evaluated, so it is evaluated on the times the step will reach (one
+    vectorised CasADi call per expression) and a bad value stops the run naming the expression,
+    instead of NaN or inf inside the integrator, which fails without saying why."""
+    found = None
+    for key, v in pieces_L.items():
+        if not isinstance(v, Expression):
+            continue
+        f = _expression_function(v, key, cache)
+        out = np.array(f(ca.DM(times).T, t_step), dtype=float).reshape(-1, len(times))
+        value = out[0]
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(value) if key != "J" else ~(np.isfinite(value) & (value > 0) & np.isfinite(out[1]))
+        if not bad.any():
+            continue
+        k = int(np.flatnonzero(bad)[0])
+        if found is not None and k >= found[0]:
+            continue
+        at = f"at t = {float(times[k])!r} s"
+        if not np.isfinite(value[k]):
+            why = f"is not a finite real number {at} (gives {float(value[k])!r})"
+        elif not value[k] > 0:
+            why = f"is not > 0 {at} (gives {float(value[k])!r}); J = det F must stay > 0"
+        else:
+            why = f"has no finite rate J'/(3J) {at} (gives {float(out[1][k])!r})"
+        found = (k, key, f"{key} = {_short(v.text)!r} {why}")
+    return None if found is None else found[1:]
+
+
 def _until_index(traj: Trajectory, until: dict):
     """First output index where an `until` condition holds (None: never)."""
     best = None
@@ -172,6 +236,7 @@ class _Run:
         self.number = -1              # the number of the step being run, in the order the steps run
         self.notes = []
         self._sub_steps = {}          # (id(step), a, b) -> (step, StrainStep on the local clock): one per cycle
+        self._prescribed = {}         # (key, Expression) -> its CasADi function of t, for the domain check
         self.nested = _nested(path.steps)
 
     # -- rows -----------------------------------------------------------------------------------------
@@ -281,14 +346,19 @@ class _Run:
         while todo:
             a, b, pieces_L, depth = todo.pop(0)
             t_a, t_b = t_step + a, t_step + b
-            _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[self.model.n_x]), label)
             if step.samples is not None:
                 n_out = max(1, int(round(step.samples * (b - a) / step.duration)))
             elif samples_per_s is not None:
                 n_out = max(1, int(round(samples_per_s * (b - a))))
             else:
                 n_out = max(2, int(round(self.path.samples * (b - a) / self.total)))
+            # the sub-step's start and outputs: where its expressions must be finite reals
+            times = np.concatenate([[t_a], _output_grid(t_a, b - a, n_out)])
             try:
+                bad = _domain_violation(pieces_L, t_step, times, self._prescribed)
+                if bad is not None:       # nothing of the sub-step is integrated
+                    raise ExpressionDomainError(bad[1], None, bad[0])
+                _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[self.model.n_x]), label)
                 rows = self._piece(step, a, b, pieces_L, t_step, n_out, label)
             except PathError as exc:
                 if step.until and depth < 8:
@@ -297,7 +367,15 @@ class _Run:
                     todo[:0] = [(a, mid, pieces_L, depth + 1), (mid, b, pieces_L, depth + 1)]
                     continue
                 self.bar.close()
-                raise PathError(f"{label}: {exc}", self.trajectory(getattr(exc, "rows", None))) from exc
+                rows = getattr(exc, "rows", None)
+                if isinstance(exc, ExpressionDomainError):
+                    # named at the expression's line, as a bad value read from the file would be
+                    raise ExpressionDomainError(f"{where(exc.key)}: {exc}", self.trajectory(rows), exc.key) from exc
+                found = self._attribute(pieces_L, t_step, times, rows)
+                if found is not None:
+                    raise ExpressionDomainError(f"{where(found[0])}: {found[1]}, between two outputs, where the "
+                                                f"integration failed: {exc}", self.trajectory(rows), found[0]) from exc
+                raise PathError(f"{label}: {exc}", self.trajectory(rows)) from exc
             if step.until:
                 k = _until_index(self._piece_trajectory(rows), step.until)     # 0: the piece's start
                 if k is not None:
@@ -312,6 +390,16 @@ class _Run:
         if step.until and not reached:
             self.notes.append(f"{label}: until {step.until} was not reached within its duration {step.duration!r} s")
 
+    def _attribute(self, pieces_L, t_step, times, rows):
+        """(key, message) of an expression that is not a finite real number between the last output
+        a failed integration reached and the next one (the outputs themselves were checked), else None."""
+        t_last = float(rows[0][-1]) if rows is not None and len(rows[0]) else float(times[0])
+        later = times[times > t_last]
+        if not len(later):
+            return None
+        return _domain_violation(pieces_L, t_step, np.linspace(t_last, float(later[0]), DENSE_POINTS + 1),
+                                 self._prescribed)
+
     def _piece_trajectory(self, rows):
         """The piece's rows with its start point first, with every column (for `until`)."""
         t, X, L = rows
@@ -323,7 +411,7 @@ class _Run:
         path, model, P = self.path, self.model, self.P
         names = tuple(step.held)
         t_a = t_step + a
-        grid = t_a + (b - a) * np.arange(1, n_out + 1) / n_out
+        grid = _output_grid(t_a, b - a, n_out)
         if not names and self.engine != "implicit":
             local = _local(pieces_L)
             key = (id(step), a, b)
