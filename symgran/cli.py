@@ -223,16 +223,31 @@ def _cache(args) -> int:
 
     from .runtime.compile import cache_dir
     root = cache_dir()
-    entries = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    try:
+        entries = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    except OSError as exc:
+        print(f"symgran cache: cannot read the compiled-library cache {root}: {exc.strerror}", file=sys.stderr)
+        return 1
     if args.clear:
+        removed = 0
         for p in entries:
-            shutil.rmtree(p)
-        print(f"removed {len(entries)} compiled librar{'y' if len(entries) == 1 else 'ies'} from {root}")
+            try:
+                shutil.rmtree(p)
+            except OSError as exc:          # a folder the user may not write: say so, remove what can be
+                print(f"symgran cache: cannot remove {exc.filename or p}: {exc.strerror}; {removed} of "
+                      f"{len(entries)} entries removed (the cache must be writable to be cleared)", file=sys.stderr)
+                return 1
+            removed += 1
+        print(f"removed {removed} compiled librar{'y' if removed == 1 else 'ies'} from {root}")
         return 0
     total = 0
     print(f"compiled-library cache: {root} (set SYMGRAN_CACHE to move it)")
     for p in entries:
-        size = sum(f.stat().st_size for f in p.iterdir() if f.is_file())
+        try:
+            size = sum(f.stat().st_size for f in p.iterdir() if f.is_file())
+        except OSError as exc:
+            print(f"  {p.name:48s} unreadable ({exc.strerror})")
+            continue
         total += size
         print(f"  {p.name:48s} {size / 1e6:8.2f} MB")
     print(f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'}, {total / 1e6:.2f} MB; every entry is rebuilt "

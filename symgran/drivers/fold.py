@@ -25,9 +25,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-__all__ = ["FoldOutcome", "applies", "follow"]
+from .rates import I3, branch_slope
 
-I3 = np.eye(3).reshape(9)
+__all__ = ["FoldOutcome", "applies", "follow"]
 
 
 def applies(fd, sigma) -> bool:
@@ -67,10 +67,8 @@ def follow(model, P, fd, Lp_fun, target_fun, sigma, t0, x0, outputs, rtol=1e-10,
 
     def parts(t, y):
         x = y[:n]
-        Lp = np.asarray(Lp_fun(t), dtype=float).ravel()
-        L0 = Lp - (Lp[0] + Lp[4] + Lp[8]) / 3.0 * I3          # same D' and spin, c = 0
-        f0 = np.asarray(kern.rhs(x, L0, P), dtype=float).ravel()
-        f1 = (np.asarray(kern.rhs(x, L0 - sigma / 3.0 * I3, P), dtype=float).ravel() - f0) * sigma
+        L0, f0, f1 = branch_slope(kern, x, np.asarray(Lp_fun(t), dtype=float).ravel(), P, sigma)
+        f0, f1 = f0.ravel(), f1.ravel()
         g = w @ np.asarray(kern.stress_jac(x, P)[1], dtype=float).reshape(-1, n)
         rate = float(np.asarray(target_fun(t)[1], dtype=float).ravel()[0])
         return L0, f0, f1, float(g @ f0) - rate, float(g @ f1)

@@ -21,9 +21,12 @@ __all__ = ["run_implicit_step"]
 
 
 def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None, samples=2000, total=None,
-                      substeps=20, t0=0.0, J0=1.0, gamma0=0.0, tol=1e-10, max_iterations=30, step_number=1):
+                      substeps=20, t0=0.0, J0=1.0, gamma0=0.0, tol=1e-10, max_iterations=30, step_number=1,
+                      step_name=None):
     """One step (a ``StrainStep``) from (t0, x0); returns a Trajectory like the CasADi drivers.
-    ``step_number``: the step's number in messages."""
+    ``step_number``: the step's number in messages; ``step_name``: what they call it instead
+    (a path runner that names the step itself passes "this step")."""
+    named = step_name or f"step {step_number} ({step.label or 'unnamed'})"
     ts = ca.SX.sym("t")
     L_t = step.L(ts - t0) if step.clock == "local" else step.L(ts)     # local: time since the step started
     Lp_fun = ca.Function("Lp", [ts], [ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in L_t])])
@@ -65,7 +68,7 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
         for _ in range(substeps):
             h = h_all[k]
             k += 1
-            where = (lambda t=t, x=x: f"in step {step_number} ({step.label or 'unnamed'}) at t = {float(t)!r}, "
+            where = (lambda t=t, x=x: f"in {named} at t = {float(t)!r}, "
                                       f"state {x.tolist()}")       # formatted only for a report
             r, L, ok, msg = _substep(model, x, lambda u, k=k: L_at(k, u), h, u, fd, P,
                                      targets_all[k - 1:k + 1] if fd is not None else None, tol, max_iterations,

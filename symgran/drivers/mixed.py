@@ -32,6 +32,7 @@ from . import fold
 from .compiled_ode import Recorder, on_sx_graph, oracle
 from .step_ode import exact_key, remember
 from .strain_path import PathError, externals_for, partial_trajectory, step_grid
+from .sundials import said
 
 __all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
 
@@ -175,7 +176,7 @@ def _shared_step(model, *args) -> _BoundStep:
 
 def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
                    rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=200,
-                   t0=0.0, J0=1.0, gamma0=0.0, graph="auto", first_step=1):
+                   t0=0.0, J0=1.0, gamma0=0.0, graph="auto", first_step=1, step_names=None):
     """Integrate steps whose L is prescribed except for the rates freed by the held quantities.
 
     ``held`` names stress components (``T11`` ... ``T23``) or ``p``; each frees
@@ -193,7 +194,9 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     a larger chunk is faster (Fig. 5: 0.47 s at 40, 0.28 s at 200) and a
     branch switch discards at most one chunk of integration.  ``graph`` is as
     for :func:`run_strain_path`: what IDAS evaluates.  ``first_step``: the number of the
-    first step in messages (a path's own numbering when it runs its steps one at a time).
+    first step in messages (a path's own numbering when it runs its steps one at a time);
+    ``step_names``: what messages call each step instead (a path runner that names the step
+    itself passes "this step").
     """
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
@@ -206,9 +209,10 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     target_fns = [targets.get(h, (lambda v: (lambda t: ca.SX(v)))(float(T0[k]))) for k, h in enumerate(fd.names)]
     externals = externals_for(model, graph)
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True,
-            "disable_internal_warnings": True}       # SUNDIALS' warnings: in the failure report, not raw
+            "disable_internal_warnings": True,        # SUNDIALS' warnings: in the failure report, not raw
+            "show_eval_warnings": False}
     total = sum(s.duration for s in steps)
-    run = _Run(model, P, fd, rtol, atol, first_step)
+    run = _Run(model, P, fd, rtol, atol, first_step, step_names)
     run.record(t0, np.concatenate([x0, [J0, gamma0]]), None, -1)
     state, u = run.X[-1][0], None
     t = float(t0)
@@ -222,12 +226,19 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
 class _Run:
     """Accumulates output and carries one step's branch logic."""
 
-    def __init__(self, model, P, fd, rtol, atol, first_step=1):
+    def __init__(self, model, P, fd, rtol, atol, first_step=1, step_names=None):
         self.model, self.P, self.fd, self.first_step = model, P, fd, first_step
+        self.step_names = step_names
         self.rtol, self.atol = rtol, atol
         self.T, self.X, self.L, self.S = [], [], [], []
         self.branch_switches = []
         self.captured = CapturedStderr()
+
+    def named(self, k, step):
+        """Step k as messages call it: "step N (label)", or the caller's own name for it."""
+        if self.step_names is not None:
+            return self.step_names[k]
+        return f"step {self.first_step + k} ({step.label or 'unnamed'})"
 
     def record(self, t, x, L, k):
         self.T.append(np.atleast_1d(t))
@@ -264,7 +275,7 @@ class _Run:
         return sol.u, sigma
 
     def _unsolved(self, k, step, t, x, sol):
-        return self.fail(verdict(sol, f"in step {self.first_step + k} ({step.label or 'unnamed'}) at t = {float(t)!r}, "
+        return self.fail(verdict(sol, f"in {self.named(k, step)} at t = {float(t)!r}, "
                                       f"state {x[:self.model.n_x].tolist()}"))
 
     def step(self, k, step, dae, grid, x, u, t):
@@ -315,8 +326,8 @@ class _Run:
                                              z_prev, ts[j] - t_prev)
                 stalled = stalled + 1 if t_new <= t_prev else 0
                 if stalled > 2:
-                    raise self.fail(f"branch switching at D.I = 0 makes no progress in step {self.first_step + k} "
-                                    f"({step.label or 'unnamed'}) at t = {float(t_new)!r}, state "
+                    raise self.fail(f"branch switching at D.I = 0 makes no progress in "
+                                    f"{self.named(k, step)} at t = {float(t_new)!r}, state "
                                     f"{x[:self.model.n_x].tolist()}: "
                                     f"D.I changes sign within the integration tolerance; tighten rtol")
                 self.branch_switches.append((float(t_new), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
@@ -342,8 +353,8 @@ class _Run:
             with self.captured:
                 sol = integ(x0=x, z0=z, p=dae.p_full(self.P, t, delta))
         except RuntimeError as exc:
-            said = " | ".join(dict.fromkeys(line for line in self.captured.text.splitlines() if line.strip()))
-            raise RuntimeError(f"{str(exc).splitlines()[0]}" + (f" (SUNDIALS: {said})" if said else "")) from exc
+            chatter = " | ".join(dict.fromkeys(line for line in self.captured.text.splitlines() if line.strip()))
+            raise RuntimeError(said(exc) + (f" (SUNDIALS: {chatter})" if chatter else "")) from exc
         return np.array(sol["xf"]).T, np.array(sol["zf"]).T
 
     def _crossing(self, k, step, dae, single, sigma, t0, x0, z0, width):
@@ -384,7 +395,7 @@ class _Run:
     def _follow(self, k, step, dae, sigma, t, x, pending, exc):
         """The held pressure followed in arc length from (t, x) over the ``pending`` outputs
         (``fold.follow``); its rows are recorded, and a fold stops the run with its time."""
-        where = f"in step {self.first_step + k} ({step.label or 'unnamed'})"
+        where = f"in {self.named(k, step)}"
         out = fold.follow(self.model, self.P, self.fd, lambda s: np.array(dae.Lp_fun(s)).ravel(),
                           dae.target_fun, sigma, t, x, np.array(pending), rtol=max(self.rtol, 1e-10))
         if len(out.t):
@@ -393,7 +404,7 @@ class _Run:
         if out.reason == "failed":
             raise self.fail(f"IDAS failed {where} on the {_BRANCH_NAMES[sigma]} branch after t = {float(t)!r}, "
                             f"and so did following the held {held} in arc length ({out.message}); IDAS: "
-                            f"{str(exc).splitlines()[0]}")
+                            f"{said(exc)}")
         if out.reason == "fold":
             state = out.x_stop[:self.model.n_x].tolist()
             raise self.fail(f"no velocity gradient satisfies the held {held} beyond t = {out.t_stop!r} {where}, "
@@ -408,7 +419,7 @@ class _Run:
         sol = self.solve(dae, t_f, x_lo, z_lo)
         if not sol.ok:
             return self._unsolved(k, step, t_f, x_lo, sol)
-        return self.fail(f"IDAS failed in step {self.first_step + k} ({step.label or 'unnamed'}) on the {_BRANCH_NAMES[sigma]} branch "
+        return self.fail(f"IDAS failed in {self.named(k, step)} on the {_BRANCH_NAMES[sigma]} branch "
                          f"after t = {float(t_f)!r}, state {x_lo[:self.model.n_x].tolist()}, where freed rates "
                          f"exist (u = {sol.u.tolist()}; {sol.describe()}); IDAS, whose t is the step's normalised time "
-                         f"(t - t_start) / duration: {str(exc).splitlines()[0]}")
+                         f"(t - t_start) / duration: {said(exc)}")

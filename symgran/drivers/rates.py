@@ -18,22 +18,19 @@ dilation c <= 0 -- the branch's affine extension
 with L_0 and L_sigma the isotropic shifts of L to c = 0 and c = sigma h, is
 smooth and equals F on its branch, so the branch root is found by Newton, and
 a root counts only if its c lies on its branch.  If neither branch has one,
-no velocity gradient satisfies the held stresses.
+no velocity gradient satisfies the held stresses.  Where Newton fails on a
+branch: with one freed rate the branch's half-line is scanned for a sign
+change (``_scan_half_line``); with several, one of them isotropic, the
+extension is A(v) + c B(v) in the other rates v, and c is eliminated
+(``_projected_root``), which stays well posed where c is large (near a fold).
 
-For held normal stresses of the granular model the pressure rate reduces, by
-(4), (6), (7) and (13), to p_dot = (p/eps_v) r(c) with
-r(c) = c - (1 - eps_v) phi_s_dot/phi_s: (77) of the paper.  At c = 0,
-r0 = (1 - eps_v)(D_d X/(G_s k_s + X p) - a3 Gamma eps_v <phi_c - phi_s>), and
-its compaction slope is
-s+ = 1 - (1 - eps_v) exp(-a1 phi_s/(phi_J - phi_s)) - a4 Gamma eps_v (1 - eps_v)
-<phi_c - phi_s>, the denominator of (79) (ERRATA: with the factor 1 - eps_v).
-With r0 < 0 (phi_s pulled up towards phi_c at constant volume, so p would
-drop) a root needs compaction, and it exists only while s+ > 0; as s+ -> 0
-the compaction rate it needs grows without bound.  Here r0 and s+ are not
-typed: they are the pressure rate and its one-sided slopes along c from the
-generated code, at the D' of the compaction root, in units of the dilation
-slope; a test compares them with these formulas.  The decision itself is the
-branch solves, not these numbers.
+The report gives the pressure rate at c = 0 and its one-sided slopes along c
+(r0 and s+, in units of the dilation slope), read from the generated code at
+the D' of the compaction root: with r0 < 0 a root needs compaction, and it
+exists only while s+ > 0.  For the granular model these are (77)-(79) of the
+paper, with the factor 1 - eps_v of ERRATA (docs/engines.md; a test compares
+them with the formulas, typed there only).  The decision itself is the branch
+solves, not these numbers.
 """
 from __future__ import annotations
 
@@ -41,11 +38,31 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["STRESS_INDEX", "FreeDirections", "RateSolution", "solve_rates", "check_piecewise_affine", "verdict"]
+__all__ = ["STRESS_INDEX", "FreeDirections", "RateSolution", "solve_rates", "check_piecewise_affine", "verdict",
+           "zero_dilation", "branch_slope"]
 
 STRESS_INDEX = {"T11": (0, 0), "T22": (1, 1), "T33": (2, 2), "T12": (0, 1), "T13": (0, 2), "T23": (1, 2)}
 
 SOLVED, NO_SOLUTION, NEWTON_FAILED = "solved", "no velocity gradient", "newton failed"
+
+I3 = np.eye(3).reshape(9)
+
+
+def zero_dilation(L):
+    """L (..., 9) with the same D' and spin and D.I = 0: its isotropic shift to c = -D.I = 0."""
+    L = np.asarray(L, dtype=float)
+    return L - ((L[..., 0] + L[..., 4] + L[..., 8]) / 3.0)[..., None] * I3
+
+
+def branch_slope(kern, x, L, P, sigma, h=1.0):
+    """(L0, f0, f1) for states x and velocity gradients L (batch-first, or one of each): L shifted
+    to c = 0, the rates f there, and the slope of f in c on the branch sigma (+1 compaction, -1
+    dilation), from f at c = sigma h.  On its branch f is affine in c (the module's docstring),
+    so there f(L) = f0 + c f1 exactly, and off it this is the branch's affine extension."""
+    L0 = zero_dilation(L)
+    f0 = np.asarray(kern.rhs(x, L0, P), dtype=float)
+    fs = np.asarray(kern.rhs(x, L0 - sigma * h / 3.0 * I3, P), dtype=float)
+    return L0, f0, (fs - f0) * (sigma / h)
 
 
 def sym_direction(i, j):
@@ -189,6 +206,63 @@ def _scan_half_line(values, sigma, h, tol_f):
     return sigma * root
 
 
+def _isotropic_split(fd):
+    """(e, N) for freed directions that can shift L isotropically: e in u-space moves L along I
+    only (dev(E^T e) = 0, tr(E^T e) = 1), N (k, k-1) spans the rest; None when no such e exists."""
+    M = fd.E.T - np.outer(I3, fd.trace_weights()) / 3.0          # u -> dev(E^T u), (9, k)
+    _, sv, Vt = np.linalg.svd(M)
+    rank = int(np.sum(sv > 1e-12 * max(sv[0], 1e-300)))
+    null = Vt[rank:].T                                            # (k, k - rank)
+    w = fd.trace_weights()
+    e = null @ (null.T @ w)
+    if null.shape[1] == 0 or abs(w @ e) < 1e-12 * max(np.linalg.norm(w), 1e-300):
+        return None
+    e = e / (w @ e)
+    Q, _ = np.linalg.qr(np.column_stack([e, np.eye(len(w))]))
+    return e, Q[:, 1:len(w)]
+
+
+def _projected_root(A_B, v0, tol_f, h, polish=3):
+    """(v, c, converged) with A(v) + c B(v) = 0: c eliminated by projection (c = -B.A / B.B), the
+    rest solved for v by Levenberg-Marquardt, then ``polish`` Newton steps on (v, c) together (a
+    forward-difference Jacobian in v), for the last digits.  ``A_B(v)`` returns (A, B) (k each).
+    ``tol_f`` is for rates of the size h; a root with |c| > h is held to tol_f |c| / h, as the
+    rows' round-off grows with the rates in L (near a fold, |c| >> h)."""
+    from scipy.optimize import least_squares
+
+    def projected(v):
+        A, B = A_B(v)
+        BB = float(B @ B)
+        return A - (B @ A) / BB * B if BB > 0 else A
+
+    def full(v, c):
+        A, B = A_B(v)
+        return A + c * B, A, B
+
+    sol = least_squares(projected, v0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=200 * (len(v0) + 1))
+    v = sol.x
+    A, B = A_B(v)
+    BB = float(B @ B)
+    if not (BB > 0 and np.all(np.isfinite(sol.fun))):
+        return v, float("nan"), False
+    c = -float(B @ A) / BB
+    F = A + c * B
+    for _ in range(polish):
+        dv = np.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(v))
+        J = np.column_stack([(full(v + dv[j] * np.eye(len(v))[j], c)[0] - F) / dv[j] for j in range(len(v))] + [B])
+        try:
+            step = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            break
+        F_new, A_new, B_new = full(v + step[:-1], c + step[-1])
+        if not (np.all(np.isfinite(F_new)) and np.max(np.abs(F_new)) < np.max(np.abs(F))):
+            break
+        v, c, F, A, B = v + step[:-1], c + step[-1], F_new, A_new, B_new
+    # the tolerance at the root's rates, or the round-off of A + c B if that is more
+    round_off = 8 * np.finfo(float).eps * (np.max(np.abs(A)) + abs(c) * np.max(np.abs(B)))
+    return v, float(c), bool(np.max(np.abs(F)) <= tol_f * max(1.0, abs(c) / h) + round_off)
+
+
 def _newton(fun, z0, tol_f, max_iter=50):
     """Damped Newton on a small system; ``fun(z)`` returns (F, dF/dz).  Returns (z, converged)."""
     z = np.array(z0, dtype=float)
@@ -239,7 +313,6 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
     row_scale = max(float(np.max(np.abs(fd.weights @ T))), 1e-3 * stiffness, 1e-300)
     tol_f = rate_scale * max(tol, 8 * np.finfo(float).eps * stiffness / row_scale)
     rate0 = np.zeros(k) if target_rate is None else np.asarray(target_rate, dtype=float).reshape(k)
-    I3 = np.eye(3).reshape(9)
 
     def L_of(u):
         return L_prescribed + fd.E.T @ u
@@ -295,13 +368,11 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
     def extension_values(us, sigma):
         """The extension's values at a batch of single freed rates (k = 1), for the branch scan."""
         Ls = L_prescribed[None, :] + us[:, None] * fd.E[0][None, :]
-        L0 = Ls + ((Ls[:, 0] + Ls[:, 4] + Ls[:, 8]) / 3.0)[:, None] * -I3[None, :]
-        xs = np.broadcast_to(x, (len(us), x.size))
-        f0, fs = kern.rhs(xs, L0, P), kern.rhs(xs, L0 - sigma * h / 3.0 * I3[None, :], P)
-        F0, Fs = (f0 @ dTh.T - rate0) / row_scale, (fs @ dTh.T - rate0) / row_scale
-        c = -(Ls[:, 0] + Ls[:, 4] + Ls[:, 8])
-        return (F0 + (c * sigma / h)[:, None] * (Fs - F0))[:, 0]
+        _, f0, f1 = branch_slope(kern, np.broadcast_to(x, (len(us), x.size)), Ls, P, sigma, h)
+        f = f0 - (Ls[:, 0] + Ls[:, 4] + Ls[:, 8])[:, None] * f1           # f0 + c f1, c = -D.I
+        return ((f @ dTh.T - rate0) / row_scale)[:, 0]
 
+    split = _isotropic_split(fd) if k > 1 else None
     branches, roots = {}, []
     for name, sigma in (("compaction", 1.0), ("dilation", -1.0)):
         u, ok = _newton(lambda u, sigma=sigma: extension(u, sigma), u0, tol_f)
@@ -321,6 +392,23 @@ def solve_rates(model, x, L_prescribed, held=("T11", "T22", "T33"), p=None, u_gu
                 branches[name].update(converged=True, valid=True, c=float(c_of(L_of(u))), u=u)
             else:
                 branches[name]["converged"] = True     # decided: no root up to the scanned rate
+        elif not ok and split is not None:
+            # several freed rates, one of them isotropic, and Newton failed: on the branch
+            # F = A(v) + c B(v), with v the other rates, so c is eliminated (exactly) and v solved
+            # for; Newton on all of u stalls where the root's c is large (the margin B small, near a fold)
+            e, N = split
+
+            def A_B(v, sigma=sigma):
+                u_dev = u0 + N @ v                                  # c enters through e only
+                _, f0, f1 = branch_slope(kern, x, L_of(u_dev), P, sigma, h)
+                return (dTh @ f0 - rate0) / row_scale, dTh @ f1 / row_scale
+
+            v, c_root, ok_v = _projected_root(A_B, np.zeros(k - 1), tol_f, h)
+            if ok_v:
+                u_dev = u0 + N @ v
+                u = u_dev + e * (c_of(L_of(u_dev)) - c_root)        # tr E^T e = 1: c drops by one per unit
+                branches[name].update(converged=True, valid=bool(sigma * c_root >= -tol_f), c=float(c_root), u=u,
+                                      projected=True)
         if branches[name]["valid"]:
             roots.append(branches[name]["u"])
 

@@ -21,6 +21,7 @@ from ..runtime.model import Model
 from ..runtime.validate import state_problems
 from .coupling import L_INDEX, Coupling
 from .step_ode import build_step, step_dae
+from .sundials import said
 
 __all__ = ["StrainStep", "StrainSegments", "constant", "ramp", "Trajectory", "PathError", "run_strain_path", "step_dae",
            "csv_columns", "state_violation"]
@@ -242,7 +243,7 @@ def partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names=()):
 def _failure(model, P, k, step, t_start, state, exc, T_out, X_out, L_out, S_out, extra_names=()):
     """PathError naming step, time and state, carrying the history computed so far."""
     return PathError(f"integration failed in step {k + 1} ({step.label or 'unnamed'}) after t = {float(t_start)!r}, "
-                     f"state {state[:model.n_x].tolist()}: {str(exc).splitlines()[0]}",
+                     f"state {state[:model.n_x].tolist()}: {said(exc)}",
                      partial_trajectory(model, P, T_out, X_out, L_out, S_out, extra_names))
 
 
@@ -276,7 +277,7 @@ class StrainSegments:
         self.n_x = model.n_x + 2 + len(self.extra_names)
         # SUNDIALS' own warnings would go to stderr raw; a failure is reported with its flag instead
         self.options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps),
-                        "disable_internal_warnings": True}
+                        "disable_internal_warnings": True, "show_eval_warnings": False}
 
     def initial(self, x0, J0=1.0, gamma0=0.0, dissipated0=0.0):
         """The full state vector at a path's start."""

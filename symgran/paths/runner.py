@@ -27,9 +27,10 @@ from ..drivers.mixed import run_mixed_path
 from ..drivers.rates import FreeDirections
 from ..drivers.implicit_engine import run_implicit_step
 from ..drivers.strain_path import StrainSegments, mass_of, partial_trajectory, state_violation
+from ..drivers.sundials import said
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
-from .expressions import _short
+from .domain import attribute_failure, domain_violation
 from .progress import Progress
 from .spec import ENGINE_NAMES, L_NAMES, Expression, Path, PathSpecError, Repeat, Table
 
@@ -133,57 +134,12 @@ class ExpressionDomainError(PathError):
         self.key = key
 
 
-DENSE_POINTS = 1024     # points between two outputs scanned for the expression behind a failed integration
+THIS_STEP = "this step"     # what a driver's message calls the step the runner's prefix has named
 
 
 def _output_grid(t_a, width, n_out):
     """The n_out output times of a sub-step [t_a, t_a + width], its start excluded."""
     return t_a + width * np.arange(1, n_out + 1) / n_out
-
-
-def _expression_function(v, key, cache):
-    """(t, t_start) -> [value (, the rate J'/(3J) for J)] of one Expression, built once per run."""
-    f = cache.get((key, v))
-    if f is None:
-        ts, t0 = ca.SX.sym("t"), ca.SX.sym("t_start")
-        value = v.expr(ts, t0, None)
-        value = ca.SX(value) if isinstance(value, float) else value
-        out = [value, ca.jacobian(value, ts) / value / 3] if key == "J" else [value]   # as _L_function
-        f = cache[(key, v)] = ca.Function("prescribed", [ts, t0], [ca.vertcat(*out)])
-    return f
-
-
-def _domain_violation(pieces_L, t_step, times, cache):
-    """(key, message) for the first of ``times`` (ascending) where an expression of the sub-step is
-    not a finite real number (J: also not > 0, or without a finite rate), else None.
-
-    Constants, ramps and tables are checked finite when read; an expression of t can leave its
-    domain only where it is evaluated, so it is evaluated on the times the step will reach (one
-    vectorised CasADi call per expression) and a bad value stops the run naming the expression,
-    instead of NaN or inf inside the integrator, which fails without saying why."""
-    found = None
-    for key, v in pieces_L.items():
-        if not isinstance(v, Expression):
-            continue
-        f = _expression_function(v, key, cache)
-        out = np.array(f(ca.DM(times).T, t_step), dtype=float).reshape(-1, len(times))
-        value = out[0]
-        with np.errstate(invalid="ignore"):
-            bad = ~np.isfinite(value) if key != "J" else ~(np.isfinite(value) & (value > 0) & np.isfinite(out[1]))
-        if not bad.any():
-            continue
-        k = int(np.flatnonzero(bad)[0])
-        if found is not None and k >= found[0]:
-            continue
-        at = f"at t = {float(times[k])!r} s"
-        if not np.isfinite(value[k]):
-            why = f"is not a finite real number {at} (gives {float(value[k])!r})"
-        elif not value[k] > 0:
-            why = f"is not > 0 {at} (gives {float(value[k])!r}); J = det F must stay > 0"
-        else:
-            why = f"has no finite rate J'/(3J) {at} (gives {float(out[1][k])!r})"
-        found = (k, key, f"{key} = {_short(v.text)!r} {why}")
-    return None if found is None else found[1:]
 
 
 def _until_index(traj: Trajectory, until: dict):
@@ -355,7 +311,7 @@ class _Run:
             # the sub-step's start and outputs: where its expressions must be finite reals
             times = np.concatenate([[t_a], _output_grid(t_a, b - a, n_out)])
             try:
-                bad = _domain_violation(pieces_L, t_step, times, self._prescribed)
+                bad = domain_violation(pieces_L, t_step, times, self._prescribed)
                 if bad is not None:       # nothing of the sub-step is integrated
                     raise ExpressionDomainError(bad[1], None, bad[0])
                 _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[self.model.n_x]), label)
@@ -391,14 +347,13 @@ class _Run:
             self.notes.append(f"{label}: until {step.until} was not reached within its duration {step.duration!r} s")
 
     def _attribute(self, pieces_L, t_step, times, rows):
-        """(key, message) of an expression that is not a finite real number between the last output
-        a failed integration reached and the next one (the outputs themselves were checked), else None."""
+        """(key, message) of the expression behind a failed integration, between the last output it
+        reached and the next (``domain.attribute_failure``), else None."""
         t_last = float(rows[0][-1]) if rows is not None and len(rows[0]) else float(times[0])
         later = times[times > t_last]
         if not len(later):
             return None
-        return _domain_violation(pieces_L, t_step, np.linspace(t_last, float(later[0]), DENSE_POINTS + 1),
-                                 self._prescribed)
+        return attribute_failure(pieces_L, t_step, t_last, float(later[0]), self._prescribed)
 
     def _piece_trajectory(self, rows):
         """The piece's rows with its start point first, with every column (for `until`)."""
@@ -429,7 +384,7 @@ class _Run:
             if exc is not None:       # the outputs reached before the failure are kept
                 last_t, last = (float(grid[len(X) - 1]), X[-1]) if len(X) else (t_a, self.state)
                 err = PathError(f"integration failed after t = {last_t!r}, state {last[:model.n_x].tolist()}: "
-                                f"{str(exc).splitlines()[0]}", None)
+                                f"{said(exc)}", None)
                 err.rows = (grid[:len(X)], X, L)
                 raise err from exc
             return grid, X, L
@@ -452,10 +407,11 @@ class _Run:
                     raise PathSpecError(f"{path.source or 'path'}: the block coupling runs on engine casadi only")
                 traj = run_implicit_step(model, x, sub, P, held=names, directions=fd.E if fd is not None and
                                          step.free else None, targets=targets, samples=n_out,
-                                         substeps=path.substeps, t0=t_a, J0=kw["J0"], gamma0=kw["gamma0"])
+                                         substeps=path.substeps, t0=t_a, J0=kw["J0"], gamma0=kw["gamma0"],
+                                         step_name=THIS_STEP)
             else:
                 traj = run_mixed_path(model, x, [sub], held=names, directions=fd.E if step.free else None,
-                                      targets=targets, **kw)
+                                      targets=targets, step_names=[THIS_STEP], **kw)
         except PathError as exc:
             if exc.partial is not None and len(exc.partial.t) > 1:
                 p = exc.partial

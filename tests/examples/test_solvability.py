@@ -85,13 +85,59 @@ def test_a_hard_but_solvable_state_is_solved(model, P):
 
 
 def test_a_newton_failure_is_not_called_unsolvable(model, P, monkeypatch):
+    """Every solver failing (Newton, and the projected solve behind it) is "not decided", never a verdict."""
     monkeypatch.setattr(rates, "_newton", lambda fun, z0, tol_f, max_iter=50: (np.asarray(z0, float), False))
+    monkeypatch.setattr(rates, "_projected_root", lambda A_B, v0, tol_f, h: (v0, float("nan"), False))
     sol = solve_rates(model, AFTER_HOLD, simple_shear_L(0.1 * G0), p=P)
     assert sol.status == NEWTON_FAILED
     with pytest.raises(PathError) as err:
         run_mixed_path(model, AFTER_HOLD, [StrainStep(1.0, constant(simple_shear_L(0.1 * G0)), "shear")])
     assert "did not converge" in str(err.value) and "solvability not decided" in str(err.value)
     assert "no velocity gradient" not in str(err.value)
+
+
+ACROSS_THE_FOLD = [0.06, 0.062, 0.064, 0.065, 0.066, 0.067, 0.068, 0.07, 0.075]     # x g0; s+ = 0 near 0.0664
+
+
+@pytest.mark.parametrize("rate", ACROSS_THE_FOLD)
+def test_three_freed_rates_are_decided_on_both_sides_of_the_fold(model, P, rate):
+    """Held T11, T22, T33 under shear: as the rate nears the fold, the compaction root's c = -r0/s+
+    grows without bound, where Newton on all three rates stalls ("not decided", before).  The
+    isotropic rate is eliminated instead: solved where s+ > 0, decided unsolvable where s+ < 0."""
+    Lp = simple_shear_L(rate * G0)
+    sol = solve_rates(model, AFTER_HOLD, Lp, p=P)
+    s_plus = sol.condition["slope_compaction"]
+    assert sol.status == ("solved" if s_plus > 0 else NO_SOLUTION), sol.describe()
+    if sol.ok:                      # a true root of the held condition, checked on the numpy module
+        L = Lp + np.diag(sol.u).ravel()
+        assert -(sol.u.sum()) == pytest.approx(-sol.condition["r0"] / s_plus, rel=1e-6)
+        _, dT = model.numpy.stress_jac(AFTER_HOLD, P)
+        assert np.max(np.abs(dT[:3] @ model.numpy.rhs(AFTER_HOLD, L, P))) < 1e-8 * 98.4
+    else:
+        assert not sol.branches["compaction"]["valid"] and sol.branches["compaction"]["c"] < 0
+
+
+@pytest.mark.parametrize("rate", [0.065, 0.07])
+def test_without_the_projection_newton_leaves_the_fold_undecided(model, P, monkeypatch, rate):
+    """The test above fails when the isotropic rate is not eliminated."""
+    monkeypatch.setattr(rates, "_isotropic_split", lambda fd: None)
+    assert solve_rates(model, AFTER_HOLD, simple_shear_L(rate * G0), p=P).status == NEWTON_FAILED
+
+
+@pytest.mark.parametrize("held, e", [(("T11", "T22", "T33"), [1 / 3, 1 / 3, 1 / 3]), (("p", "T12"), [1.0, 0.0]),
+                                     (("T12", "T13"), None), (("T11", "T12"), None)])
+def test_the_isotropic_freed_rate_is_found_only_where_it_exists(model, held, e):
+    from symgran.drivers.rates import FreeDirections, _isotropic_split
+    fd = FreeDirections.for_held(held, model.stress_names)
+    split = _isotropic_split(fd)
+    if e is None:
+        assert split is None
+        return
+    got, N = split
+    np.testing.assert_allclose(got, e, atol=1e-12)
+    L = fd.E.T @ got                                        # an isotropic L of trace 1
+    np.testing.assert_allclose(L, np.eye(3).ravel() / 3.0, atol=1e-12)
+    assert N.shape == (len(held), len(held) - 1) and np.allclose(N.T @ got, 0.0, atol=1e-12)
 
 
 def test_the_run_stops_when_no_velocity_gradient_exists_and_keeps_the_history(model, P):
@@ -155,14 +201,19 @@ def test_one_freed_rate_without_a_root_is_decided_with_the_scanned_bound(model, 
     assert "no root with |D.I| up to" in sol.describe()
 
 
-@pytest.mark.parametrize("held", [("T11", "T22", "T33"), ("p",)])
-def test_both_engines_give_the_same_verdict(model, P, held):
-    """The implicit engine decides solvability as the casadi engine does, in the same words."""
+@pytest.mark.parametrize("held, rate", [(("T11", "T22", "T33"), 0.1), (("p",), 0.1), (("T11", "T22", "T33"), 0.066)],
+                         ids=["normal stresses", "p", "normal stresses just past the fold"])
+def test_both_engines_give_the_same_verdict(model, P, held, rate):
+    """The implicit engine decides solvability as the casadi engine does, in the same words.  Just past
+    the fold (s+ = -2.6e-4) its backward-Euler substeps of 5e-3 s still find a discrete solution (at
+    200 substeps per output too): its verdict is its discrete problem's, which becomes the rate
+    problem's at 2000 substeps per output (5e-5 s), where it fails at the first substep."""
     from symgran.drivers.implicit_engine import run_implicit_step
-    step = StrainStep(1.0, constant(simple_shear_L(0.1 * G0)), "jump")
+    step = StrainStep(1.0, constant(simple_shear_L(rate * G0)), "jump")
+    substeps = 2000 if rate < 0.1 else 20
     messages = []
     for run in (lambda: run_mixed_path(model, AFTER_HOLD, [step], held=held, samples=10),
-                lambda: run_implicit_step(model, AFTER_HOLD, step, P, held=held, samples=10)):
+                lambda: run_implicit_step(model, AFTER_HOLD, step, P, held=held, samples=10, substeps=substeps)):
         with pytest.raises(PathError) as err:
             run()
         messages.append(str(err.value))

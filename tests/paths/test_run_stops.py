@@ -87,3 +87,36 @@ def test_a_failed_step_keeps_every_output_reached_before_the_failure(t_fail):
     assert len(X) >= len(expected) - 2 and np.all(X[:, 0] <= t_fail + 1e-12)
     np.testing.assert_array_equal(X[:, 0], expected[:len(X)])
     assert len(L) == len(X)
+
+
+def test_a_rate_that_turns_nan_fails_in_words_and_prints_nothing_raw(model, capfd):
+    """An L(t) given through the Python API (not checked as a path's expressions are) that turns
+    NaN at t = 1.2: CasADi used to print one "NaN detected" warning per rhs call, tens of lines;
+    now the failure says what the flag means and nothing reaches stderr."""
+    import casadi as ca
+    from symgran.drivers import StrainStep, run_strain_path
+    from symgran.paths.runner import initial_state
+    P = model.parameters()
+    x0 = initial_state(model, P, {"phi_s": 0.6})
+    step = StrainStep(2.0, lambda t: [0, 0.1 * ca.sqrt(1.2 - t), 0, 0, 0, 0, 0, 0, 0], "root")
+    with pytest.raises(PathError) as info:
+        run_strain_path(model, x0, [step], samples=10)
+    msg = str(info.value)
+    assert "returned CV_" in msg and "the rates were not finite real numbers (NaN or inf)" in msg
+    assert "Consult CVODES documentation" not in msg
+    assert info.value.partial.t[-1] == pytest.approx(1.2)      # every output before t = 1.2 kept
+    err = capfd.readouterr().err
+    assert err == "", err
+
+
+def test_sundials_flags_are_said_in_words():
+    from symgran.drivers.sundials import said
+    casadi_text = ('.../casadi/interfaces/sundials/cvodes_interface.cpp:403: CVode returned "CV_TOO_MUCH_WORK". '
+                   'Consult CVODES documentation.\nmore')
+    line = said(RuntimeError(casadi_text))
+    assert line.startswith("CVode returned CV_TOO_MUCH_WORK: it took max_num_steps internal steps")
+    assert said(RuntimeError(line)) == line                       # a line already said passes unchanged
+    assert said(RuntimeError('IDASolve returned "IDA_CONV_FAIL". Consult')).startswith(
+        "IDASolve returned IDA_CONV_FAIL: the Newton iteration")
+    assert said(RuntimeError('CVode returned "CV_SOMETHING_NEW".')) == "CVode returned CV_SOMETHING_NEW"
+    assert said(RuntimeError("first line\nsecond")) == "first line" and said(RuntimeError()) == "RuntimeError"

@@ -165,3 +165,49 @@ def test_the_python_api_raises_a_path_error_that_names_the_key(model):
     assert exc.key == "L12" and exc.partial.t[-1] == 0.5 and np.all(exc.partial.step_index == 0)
     # the same path ending where sqrt(1 - t) is still real runs
     assert run_path(parse_path(text.replace("duration = 2.0", "duration = 0.5"), "p.toml"), model=model).notes == []
+
+
+@pytest.mark.slow
+def test_a_pole_between_two_outputs_is_named_when_the_integration_fails(tmp_path, capsys):
+    """0.01/(t - 1.2345) is finite at every output (0.5 + k 2/7) but unbounded between 1.07 and
+    1.36: CVODES runs out of steps, and the failure names the expression and where it blows up."""
+    expression = "0.01/(t - 1.2345)"
+    path, code, err = _run(tmp_path, capsys, _bad_step(f'duration = 2.0\nsamples = 7\nL12 = {{expr = "{expression}"}}'))
+    assert code == 1, err
+    assert "Traceback" not in err and "CasADi" not in err           # no raw solver warnings
+    assert f"step 2 (bad): L12 = {expression!r} is unbounded near t = " in err
+    assert "CV_TOO_MUCH_WORK: it took max_num_steps internal steps" in err
+    t = float(re.search(r"unbounded near t = (\S+) s", err).group(1))
+    assert abs(t - 1.2345) < 1e-9
+    kept = np.array(_rows(tmp_path / "out" / "bad.partial.csv")[1:], dtype=float)[:, 0]
+    assert kept[-1] == pytest.approx(0.5 + 2 * 2.0 / 7, abs=1e-12)   # every output before the pole
+
+
+# what attribute_failure finds between t_last = 1.0 and t_next = 1.6 (no integration needed)
+POLES = {
+    "odd pole": ("0.01/(t - 1.2345)", 1.2345),
+    "even pole": ("1/(t - 1.4321)**2", 1.4321),
+    "J's rate": ("1 + 0.1/(t - 1.111)**2", 1.111),      # J stays > 0; its rate J'/(3J) is what blows up
+    "tan": ("tan(pi*t)", 1.5),
+}
+
+
+@pytest.mark.parametrize("case", list(POLES), ids=list(POLES))
+def test_a_pole_is_located_between_outputs(case):
+    from symgran.paths.domain import attribute_failure
+    from symgran.paths.spec import Expression
+    text, t_pole = POLES[case]
+    key = "J" if case == "J's rate" else "L12"
+    found = attribute_failure({key: Expression(text)}, 0.0, 1.0, 1.6, {})
+    assert found is not None and found[0] == key
+    t = float(re.search(r"(?:unbounded near|at) t = (\S+) s", found[1]).group(1))
+    assert abs(t - t_pole) < 1e-6, found
+
+
+@pytest.mark.parametrize("text", ["exp(-((t - 1.2345)/1e-3)**2)", "1/((t - 1.2345)**2 + 1e-4)", "0.1*t", "1e8*t"],
+                         ids=["narrow gaussian", "tall smooth peak", "ramp", "large ramp"])
+def test_a_smooth_peak_is_not_called_a_pole(text):
+    """The check fails on a pole and passes on a peak that is steep but bounded: the zoom settles."""
+    from symgran.paths.domain import attribute_failure
+    from symgran.paths.spec import Expression
+    assert attribute_failure({"L12": Expression(text)}, 0.0, 1.0, 1.6, {}) is None

@@ -1,5 +1,6 @@
 """Load paths as data: the README's TOML examples run, agree with the Python drivers, and bad files are named."""
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path as FsPath
@@ -191,7 +192,15 @@ T33 = "hold"
     r = subprocess.run([sys.executable, "-m", "symgran", "run", str(failing), "--out", str(tmp_path)],
                        capture_output=True, text=True)
     assert r.returncode == 1
-    assert "step 2 (shear)" in r.stderr and "no velocity gradient satisfies the held T11, T22, T33" in r.stderr
+    # the runner names the step once, with the file's numbering; the driver's words say "this step"
+    assert re.search(r"failing.toml:\d+: step 2 \(shear\): no velocity gradient satisfies the held T11, T22, T33 "
+                     r"in this step at t = 1\.0", r.stderr), r.stderr
+    assert "step 1 (shear)" not in r.stderr
+    r_implicit = subprocess.run([sys.executable, "-m", "symgran", "run", str(failing), "--out", str(tmp_path / "imp"),
+                                 "--engine", "implicit", "--no-plots"], capture_output=True, text=True)
+    assert r_implicit.returncode == 1
+    assert re.search(r"failing.toml:\d+: step 2 \(shear\): no velocity gradient satisfies the held T11, T22, T33 "
+                     r"in this step at t = 1\.0", r_implicit.stderr), r_implicit.stderr
     assert f"to {tmp_path / 'failing.partial.csv'}" in r.stderr
     assert not (tmp_path / "failing.csv").exists()          # a failed run never writes NAME.csv
     with open(tmp_path / "failing.partial.csv") as fh:

@@ -141,6 +141,16 @@ def test_an_empty_read_only_cache_computes_anyway_and_says_why_as_a_user():
             (head_ro, ro_values), (head_rw, rw_values) = tables
             assert head_ro == head_rw and ro_values.shape == rw_values.shape and len(ro_values) > 1
             np.testing.assert_allclose(ro_values, rw_values, rtol=1e-9, atol=1e-9)
+            # `symgran cache --clear` on the cache made read-only again: named, exit 1, no traceback
+            os.chmod(cache, 0o500)
+            clear = _symgran_as_a_user(["cache", "--clear"], home, cache)
+            assert clear.returncode == 1, clear.stderr
+            assert "Traceback" not in clear.stderr and "symgran cache: cannot remove " in clear.stderr, clear.stderr
+            assert "0 of 1 entries removed (the cache must be writable to be cleared)" in clear.stderr
+            os.chmod(cache, 0o700)
+            clear = _symgran_as_a_user(["cache", "--clear"], home, cache)
+            assert clear.returncode == 0 and "removed 1 compiled library from" in clear.stdout, clear.stderr
+            assert list(cache.iterdir()) == []
         finally:
             os.chmod(cache, 0o700)
 
