@@ -120,18 +120,21 @@ class _Step:
                 self._dae[sigma] = oracle(f"mixed_{_BRANCH_NAMES[sigma]}", rec, tau, xs, p_full, ode, us, alg)
         return self._dae[sigma]
 
-    def integrator(self, sigma, n_out=1):
+    def integrator(self, sigma, n_out=1, calc_ic=True):
         """IDAS on the branch sigma over tau in [0, 1] with n_out equally spaced outputs; built once per n_out.
 
         A run of aligned output points uses ``chunk`` outputs per call and the
         step's last, shorter run one call of its own length: each IDAS call
         restarts the integrator (about 1.5 ms at rtol 1e-12), each build costs 6 ms.
+        ``calc_ic = False``: without IDAS's solve for consistent freed rates at the call's
+        start, for a start whose rates are already consistent (IDAS's own last output).
         """
-        key = (sigma, n_out)
+        key = (sigma, n_out, calc_ic)
         if key not in self._built:
             grid = np.arange(1, n_out + 1) / n_out
-            name = f"mixed_{_BRANCH_NAMES[sigma]}_{n_out}"
-            self._built[key] = ca.integrator(name, "idas", self.dae(sigma), 0.0, grid, self._opts)
+            name = f"mixed_{_BRANCH_NAMES[sigma]}_{n_out}" + ("" if calc_ic else "_given_ic")
+            opts = self._opts if calc_ic else dict(self._opts, calc_ic=False)
+            self._built[key] = ca.integrator(name, "idas", self.dae(sigma), 0.0, grid, opts)
         return self._built[key]
 
 
@@ -164,8 +167,8 @@ class _BoundStep:
     def c_fun(self, t, u):
         return self.form.c_fun(t, u, self.Lc)
 
-    def integrator(self, sigma, n_out=1):
-        return self.form.integrator(sigma, n_out)
+    def integrator(self, sigma, n_out=1, calc_ic=True):
+        return self.form.integrator(sigma, n_out, calc_ic)
 
 
 def _shared_step(model, *args) -> _BoundStep:
@@ -294,9 +297,9 @@ class _Run:
         while pending:
             aligned = abs((pending[0] - t) - dt_out) <= 1e-9 * max(dt_out, 1e-300)
             n = min(dae.chunk, len(pending)) if aligned and not singles else 1
-            ts, integ, delta = np.array(pending[:n]), dae.integrator(sigma, n), pending[n - 1] - t
+            ts, delta = np.array(pending[:n]), pending[n - 1] - t
             try:
-                X, Z = self._integrate(integ, dae, t, x, z, delta)
+                X, Z = self._integrate(dae, sigma, n, t, x, z, delta)
             except RuntimeError as exc:
                 if n > 1:            # IDAS gives nothing of a failed call: keep the outputs before the failure
                     singles = n
@@ -322,7 +325,7 @@ class _Run:
                 x_prev, z_prev = (x, z) if j == 0 else (X[j - 1], Z[j - 1])
                 self._accept(dae, k, ts[:j], X[:j], Z[:j])
                 del pending[:j]
-                t_new, x, z = self._crossing(k, step, dae, dae.integrator(sigma), sigma, t_prev, x_prev,
+                t_new, x, z = self._crossing(k, step, dae, sigma, t_prev, x_prev,
                                              z_prev, ts[j] - t_prev)
                 stalled = stalled + 1 if t_new <= t_prev else 0
                 if stalled > 2:
@@ -346,9 +349,21 @@ class _Run:
         if len(ts):
             self.record(ts, X, np.array(dae.L_fun(np.reshape(ts, (1, -1)), Z.T)).T.reshape(-1, 9), k)
 
-    def _integrate(self, integ, dae, t, x, z, delta):
-        """(states, freed rates) at the outputs of one IDAS call; IDAS's failure raises RuntimeError,
-        with what SUNDIALS wrote to stderr appended (captured, never printed raw)."""
+    def _integrate(self, dae, sigma, n, t, x, z, delta):
+        """(states, freed rates) at the n outputs of one IDAS call; IDAS's failure raises RuntimeError,
+        with what SUNDIALS wrote to stderr appended (captured, never printed raw).
+
+        The freed rates given at a call's start are consistent (IDAS's own last output, or a rate
+        solve), and IDAS's solve for them (IDACalcIC) can still fail, its line search stalling on
+        a residual already at round-off; the call is then made again without that solve."""
+        try:
+            return self._call(dae.integrator(sigma, n), dae, t, x, z, delta)
+        except RuntimeError as exc:
+            if "IDACalcIC" not in str(exc):
+                raise
+            return self._call(dae.integrator(sigma, n, calc_ic=False), dae, t, x, z, delta)
+
+    def _call(self, integ, dae, t, x, z, delta):
         try:
             with self.captured:
                 sol = integ(x0=x, z0=z, p=dae.p_full(self.P, t, delta))
@@ -357,7 +372,7 @@ class _Run:
             raise RuntimeError(said(exc) + (f" (SUNDIALS: {chatter})" if chatter else "")) from exc
         return np.array(sol["xf"]).T, np.array(sol["zf"]).T
 
-    def _crossing(self, k, step, dae, single, sigma, t0, x0, z0, width):
+    def _crossing(self, k, step, dae, sigma, t0, x0, z0, width):
         """Bisect for the time where c = -D.I leaves the branch sigma; return (t, x, u) there."""
         lo, hi = 0.0, width
         x_lo, z_lo = x0, z0
@@ -366,7 +381,7 @@ class _Run:
                 break
             mid = 0.5 * (lo + hi)
             try:
-                X, Z = self._integrate(single, dae, t0, x0, z0, mid)
+                X, Z = self._integrate(dae, sigma, 1, t0, x0, z0, mid)
             except RuntimeError as exc:
                 raise self._idas_failure(k, step, dae, sigma, t0, x0, z0, mid, exc) from exc
             if sigma * float(dae.c_fun(t0 + mid, Z[-1])) < -self._c_tol(Z[-1]):
@@ -377,13 +392,12 @@ class _Run:
 
     def _reach(self, dae, sigma, t, x, z, delta, k):
         """(t, x, u) of the last state IDAS reaches from (t, x) in ``delta`` (bisected; recorded)."""
-        single = dae.integrator(sigma)
         lo, x_lo, z_lo = 0.0, x, z
         width = delta
         for _ in range(30):
             width /= 2
             try:
-                X, Z = self._integrate(single, dae, t + lo, x_lo, z_lo, width)
+                X, Z = self._integrate(dae, sigma, 1, t + lo, x_lo, z_lo, width)
             except RuntimeError:
                 continue
             lo += width

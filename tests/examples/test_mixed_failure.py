@@ -16,8 +16,8 @@ def _failing_after(t_fail, n_params):
     ``t_fail`` raises as IDAS does, so that what the run keeps can be read off."""
     real = mixed._Step.integrator
 
-    def integrator(self, sigma, n_out=1):
-        integ = real(self, sigma, n_out)
+    def integrator(self, sigma, n_out=1, calc_ic=True):
+        integ = real(self, sigma, n_out, calc_ic)
 
         def call(x0, z0, p):
             t_a, delta = float(p[n_params]), float(p[n_params + 1])
@@ -65,3 +65,43 @@ def test_a_failure_at_the_start_keeps_the_prescribed_L_in_the_initial_row(model,
 def _unsolved():
     from symgran.drivers.rates import NEWTON_FAILED, RateSolution
     return RateSolution(NEWTON_FAILED, None, float("nan"))
+
+
+def _calc_ic_fails(t_from, n_params, also_without=False):
+    """A stand-in for ``_Step.integrator`` whose calls starting at or after ``t_from`` fail in IDAS's
+    consistent-initial-value solve, as IDACalcIC's line search does on a residual at round-off."""
+    real = mixed._Step.integrator
+
+    def integrator(self, sigma, n_out=1, calc_ic=True):
+        integ = real(self, sigma, n_out, calc_ic)
+
+        def call(x0, z0, p):
+            if float(p[n_params]) >= t_from and (calc_ic or also_without):
+                raise RuntimeError('.../idas_interface.cpp:560: IDACalcIC returned "IDA_LINESEARCH_FAIL". Consult')
+            return integ(x0=x0, z0=z0, p=p)
+        return call
+    return integrator
+
+
+@pytest.mark.parametrize("also_without", [False, True], ids=["retried without it", "failing without it too"])
+def test_a_failed_initial_value_solve_is_retried_without_it(model, P, monkeypatch, also_without):
+    """The rates given at a call's start are IDAS's own: a call whose IDACalcIC fails is made again
+    without it, and the run goes on; only a failure without it too stops the run."""
+    steps = [StrainStep(1.0, constant(simple_shear_L(RATE)), "shear")]
+    whole = run_mixed_path(model, table5_state(), steps, samples=100, chunk=20)
+    monkeypatch.setattr(mixed._Step, "integrator", _calc_ic_fails(0.3, len(P), also_without))
+    model.built_steps.clear()
+    try:
+        if also_without:
+            with pytest.raises(PathError, match="IDACalcIC returned IDA_LINESEARCH_FAIL") as err:
+                run_mixed_path(model, table5_state(), steps, samples=100, chunk=20)
+            # calls start every 20 outputs (0.2 s): the one from 0.2 s passes, every one from 0.4 s fails
+            assert err.value.partial.t[-1] == pytest.approx(0.4, abs=1e-12)
+            return
+        retried = run_mixed_path(model, table5_state(), steps, samples=100, chunk=20)
+    finally:
+        model.built_steps.clear()
+    np.testing.assert_array_equal(retried.t, whole.t)
+    for name in ("T11", "T12", "phi_s"):
+        np.testing.assert_allclose(retried.columns[name], whole.columns[name], rtol=1e-8,
+                                   atol=1e-8 * np.ptp(whole.columns[name]))

@@ -159,7 +159,7 @@ def test_branch_switching_without_progress_fails_loudly(model, monkeypatch):
     import symgran.drivers.mixed as mixed
     from symgran.examples.paper import _reversal_steps
     from tests.conftest import table5_state
-    monkeypatch.setattr(mixed._Run, "_crossing", lambda self, k, step, dae, single, sigma, t0, x0, z0, width:
+    monkeypatch.setattr(mixed._Run, "_crossing", lambda self, k, step, dae, sigma, t0, x0, z0, width:
                         (t0, x0, z0))
     with pytest.raises(PathError, match="branch switching at D.I = 0 makes no progress in step 3 \\(ramp\\)"):
         run_mixed_path(model, table5_state(mirror=True), _reversal_steps(10.0, 0.75), samples=400)
