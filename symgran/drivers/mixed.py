@@ -22,6 +22,8 @@ state where none exist stops the run with "no velocity gradient satisfies
 """
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 import numpy as np
 
@@ -226,6 +228,19 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     return run.trajectory()
 
 
+_SUNDIALS_TIME = re.compile(r"\b(t|h|t0|tn|tout|tret) = ([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
+
+
+def _in_seconds(text, t_a, delta):
+    """SUNDIALS' words with its times in seconds: IDAS runs in tau = (t - t_a) / delta, so its
+    "t = 0.946" is t_a + 0.946 delta and its step "h = 1e-14" is 1e-14 delta."""
+    def convert(found):
+        name, value = found.group(1), float(found.group(2))
+        seconds = value * delta if name == "h" else t_a + value * delta
+        return f"{name} = {seconds!r} s"
+    return _SUNDIALS_TIME.sub(convert, text)
+
+
 class _Run:
     """Accumulates output and carries one step's branch logic."""
 
@@ -306,11 +321,11 @@ class _Run:
                     continue
                 if not fold.applies(self.fd, sigma):
                     raise self._idas_failure(k, step, dae, sigma, t, x, z, delta, exc) from exc
-                # a held pressure: IDAS fails where the margin of the held condition nears zero, so the
-                # step is followed in arc length from the last output, through the near-fold or up to a fold
-                out = self._follow(k, step, dae, sigma, t, x, pending, exc)
+                # an isotropic freed rate: IDAS fails where the margin of the held condition nears zero, so
+                # the step is followed in arc length from the last output, through the near-fold or to a fold
+                out = self._follow(k, step, dae, sigma, t, x, z, pending, exc)
                 del pending[:len(out.t)]
-                t, x, z = out.t_stop, out.x_stop, np.array([out.u_stop])
+                t, x, z = out.t_stop, out.x_stop, out.u_stop
                 if out.reason == "branch":
                     self.branch_switches.append((float(t), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
                     z, _ = self._decide(k, step, dae, t, x, z, probe)
@@ -369,6 +384,7 @@ class _Run:
                 sol = integ(x0=x, z0=z, p=dae.p_full(self.P, t, delta))
         except RuntimeError as exc:
             chatter = " | ".join(dict.fromkeys(line for line in self.captured.text.splitlines() if line.strip()))
+            chatter = _in_seconds(chatter, t, delta)
             raise RuntimeError(said(exc) + (f" (SUNDIALS: {chatter})" if chatter else "")) from exc
         return np.array(sol["xf"]).T, np.array(sol["zf"]).T
 
@@ -406,12 +422,12 @@ class _Run:
             self.record(t + lo, x_lo, np.array(dae.L_fun(t + lo, z_lo)).reshape(1, 9), k)
         return t + lo, x_lo, z_lo
 
-    def _follow(self, k, step, dae, sigma, t, x, pending, exc):
-        """The held pressure followed in arc length from (t, x) over the ``pending`` outputs
-        (``fold.follow``); its rows are recorded, and a fold stops the run with its time."""
+    def _follow(self, k, step, dae, sigma, t, x, z, pending, exc):
+        """The held quantities followed in arc length from (t, x), freed rates z, over the ``pending``
+        outputs (``fold.follow``); its rows are recorded, and a fold stops the run with its time."""
         where = f"in {self.named(k, step)}"
         out = fold.follow(self.model, self.P, self.fd, lambda s: np.array(dae.Lp_fun(s)).ravel(),
-                          dae.target_fun, sigma, t, x, np.array(pending), rtol=max(self.rtol, 1e-10))
+                          dae.target_fun, sigma, t, x, np.array(pending), rtol=max(self.rtol, 1e-10), u0=z)
         if len(out.t):
             self.record(out.t, out.x, out.L, k)
         held = ", ".join(self.fd.names)
@@ -421,10 +437,13 @@ class _Run:
                             f"{said(exc)}")
         if out.reason == "fold":
             state = out.x_stop[:self.model.n_x].tolist()
+            why = (f"two solutions of the held condition merge there (D.I = {-out.c_stop:.6g} 1/s) and "
+                   f"the followed solution ends" if out.merge else
+                   f"the held condition's slope in D.I (its solvability margin) crosses zero there, where the "
+                   f"freed rate diverges (D.I = {-out.c_stop:.6g} 1/s at the last evaluation)")
             raise self.fail(f"no velocity gradient satisfies the held {held} beyond t = {out.t_stop!r} {where}, "
-                            f"state {state}: the held condition's slope in D.I (its solvability margin) crosses "
-                            f"zero there, where the freed rate diverges (D.I = {-out.c_stop:.6g} 1/s at the last "
-                            f"evaluation); followed in arc length from t = {float(t)!r}, where IDAS stopped")
+                            f"state {state}: {why}; followed in arc length from t = {float(t)!r}, where IDAS "
+                            f"stopped")
         return out
 
     def _idas_failure(self, k, step, dae, sigma, t, x, z, delta, exc):
@@ -435,5 +454,4 @@ class _Run:
             return self._unsolved(k, step, t_f, x_lo, sol)
         return self.fail(f"IDAS failed in {self.named(k, step)} on the {_BRANCH_NAMES[sigma]} branch "
                          f"after t = {float(t_f)!r}, state {x_lo[:self.model.n_x].tolist()}, where freed rates "
-                         f"exist (u = {sol.u.tolist()}; {sol.describe()}); IDAS, whose t is the step's normalised time "
-                         f"(t - t_start) / duration: {said(exc)}")
+                         f"exist (u = {sol.u.tolist()}; {sol.describe()}); IDAS: {said(exc)}")

@@ -33,6 +33,9 @@ def test_a_failed_idas_call_keeps_the_outputs_before_it(model, P, monkeypatch, t
     steps = [StrainStep(1.0, constant(simple_shear_L(RATE)), "shear")]
     whole = run_mixed_path(model, table5_state(), steps, samples=1000, chunk=200)
     monkeypatch.setattr(mixed._Step, "integrator", _failing_after(t_fail, len(P)))
+    # held T11, T22, T33 free an isotropic rate, so the arc-length follower would take over from the
+    # failure (the test below); here what IDAS's own failure keeps is tested
+    monkeypatch.setattr(mixed.fold, "applies", lambda fd, sigma: False)
     model.built_steps.clear()         # the failing stand-in must not be shared with other tests' runs
     try:
         with pytest.raises(PathError) as err:
@@ -90,6 +93,7 @@ def test_a_failed_initial_value_solve_is_retried_without_it(model, P, monkeypatc
     steps = [StrainStep(1.0, constant(simple_shear_L(RATE)), "shear")]
     whole = run_mixed_path(model, table5_state(), steps, samples=100, chunk=20)
     monkeypatch.setattr(mixed._Step, "integrator", _calc_ic_fails(0.3, len(P), also_without))
+    monkeypatch.setattr(mixed.fold, "applies", lambda fd, sigma: False)     # IDAS alone, as above
     model.built_steps.clear()
     try:
         if also_without:
@@ -105,3 +109,33 @@ def test_a_failed_initial_value_solve_is_retried_without_it(model, P, monkeypatc
     for name in ("T11", "T12", "phi_s"):
         np.testing.assert_allclose(retried.columns[name], whole.columns[name], rtol=1e-8,
                                    atol=1e-8 * np.ptp(whole.columns[name]))
+
+
+def test_sundials_times_are_reported_in_seconds():
+    """IDAS integrates in tau = (t - t_a) / delta: its "At t = 0.946268 and h = 1.90293e-14" is
+    t_a + 0.946268 delta and 1.90293e-14 delta, in seconds."""
+    text = ("At t = 0.946268 and h = 1.90293e-14, the corrector convergence failed repeatedly or with "
+            "|h| = hmin. | tout = 1 too close to t0 = 0.5")
+    out = mixed._in_seconds(text, 2.6e-5, 2e-6)
+    assert out.startswith(f"At t = {2.6e-5 + 0.946268 * 2e-6!r} s and h = {1.90293e-14 * 2e-6!r} s, the corrector")
+    assert f"tout = {2.6e-5 + 2e-6!r} s" in out and f"t0 = {2.6e-5 + 0.5 * 2e-6!r} s" in out
+    assert mixed._in_seconds("no times here", 1.0, 2.0) == "no times here"
+
+
+@pytest.mark.parametrize("t_fail", [0.5, 0.9991])
+def test_after_idas_fails_the_arc_length_follower_finishes_the_step(model, P, monkeypatch, t_fail):
+    """With held T11, T22, T33 (an isotropic freed rate among three), an IDAS failure that is no fold
+    is taken over by the follower of ``drivers.fold``, an independent integrator of the same
+    condition: the step completes, and agrees with the unfailed run."""
+    steps = [StrainStep(1.0, constant(simple_shear_L(RATE)), "shear")]
+    whole = run_mixed_path(model, table5_state(), steps, samples=100, chunk=20)
+    monkeypatch.setattr(mixed._Step, "integrator", _failing_after(t_fail, len(P)))
+    model.built_steps.clear()
+    try:
+        followed = run_mixed_path(model, table5_state(), steps, samples=100, chunk=20)
+    finally:
+        model.built_steps.clear()
+    np.testing.assert_array_equal(followed.t, whole.t)
+    for name in ("T11", "T22", "T33", "T12", "phi_s"):
+        np.testing.assert_allclose(followed.columns[name], whole.columns[name], rtol=1e-8,
+                                   atol=1e-8 * max(np.ptp(whole.columns[name]), 1e-300))
