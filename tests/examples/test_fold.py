@@ -106,20 +106,13 @@ def test_a_fold_in_a_run_is_reported_as_no_velocity_gradient(model, P, monkeypat
     assert err.value.partial.t[-1] == pytest.approx(RAMP, rel=1e-9)
 
 
-class _TwoHeld:
+class _TwoHeld(_Toy):
     """A stand-in with two held quantities, p = q1 and T12 = q2, freeing c = -D.I and s = 2 D12:
     dq1/dt = -1 + m c, dm/dt = -K c (held q1 needs c = 1/m: it diverges at t1 = m0^2 / 2K) and
     dq2/dt = s^2 - 2 s + m2, dm2/dt = 1 (held q2 needs s = 1 - sqrt(1 - m2): the two roots merge
     at m2 = 1, t2 = 1 - m2(0), at a finite s and c).  The fold is at the earlier of t1 and t2."""
 
     n_x = 4
-    stress_names = ("T11", "T22", "T33", "T12", "T13", "T23")
-
-    def __init__(self, K):
-        self.K = K
-
-    def kernels(self):
-        return self
 
     def rhs(self, x, L, P):
         c, s = -(L[0] + L[4] + L[8]), L[1] + L[3]
