@@ -217,6 +217,31 @@ def _run(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    """A load path over a grid of constants: DIR/sweep.csv, one row per point (docs/sweeps.md)."""
+    from .runtime.validate import InvalidInputError
+    from .sweeps import read_sweep, run_sweep
+    from .sweeps.schedulers import DaskMissing
+    if args.workers is not None and args.workers < 1:
+        print(f"symgran sweep: error: --workers {args.workers}: must be an integer >= 1", file=sys.stderr)
+        return 2
+    try:
+        sweep = read_sweep(args.sweep)
+    except InvalidInputError as exc:
+        print(f"symgran sweep: error: {exc}", file=sys.stderr)
+        return 2
+    out = _output_folder("sweep", args.out)
+    if out is None:
+        return 2
+    try:
+        summary = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume)
+    except (InvalidInputError, DaskMissing) as exc:
+        print(f"symgran sweep: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {summary.csv}: {summary.points} points ({summary.ran} run now), {summary.failed} failed")
+    return 0
+
+
 def _cache(args) -> int:
     """The compiled-library cache: where it is and what it holds, or empty it."""
     import shutil
@@ -293,6 +318,15 @@ def main(argv=None) -> int:
     r.add_argument("--generated", help="folder of the path's generated model (default: the project's generated/)")
     r.add_argument("--no-plots", action="store_true")
     r.set_defaults(func=_run)
+    w = sub.add_parser("sweep", help="a load path over a grid of constants, on Dask (docs/sweeps.md): sweep.csv")
+    w.add_argument("sweep", help="the sweep's TOML file")
+    w.add_argument("--out", default="out", help="output folder (default: out)")
+    w.add_argument("--scheduler", default="local",
+                   help="local (a Dask cluster of worker processes, the default), sync (in this process), or a "
+                   "running scheduler's address, tcp://host:8786")
+    w.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local (default: cores)")
+    w.add_argument("--resume", action="store_true", help="keep the rows of an interrupted sweep; run only the rest")
+    w.set_defaults(func=_sweep)
     k = sub.add_parser("cache", help="list (or --clear) the compiled C libraries cached by source hash")
     k.add_argument("--clear", action="store_true", help="remove every cached library (rebuilt on demand)")
     k.set_defaults(func=_cache)
