@@ -58,6 +58,18 @@ def _output_folder(command, out) -> Path | None:
     return out
 
 
+def _read_with_folder(command, reader, filename, out):
+    """(what ``reader`` reads from ``filename``, the ``--out`` folder), or (None, None) said on stderr."""
+    from .runtime.validate import InvalidInputError
+    try:
+        spec = reader(filename)
+    except InvalidInputError as exc:
+        print(f"symgran {command}: error: {exc}", file=sys.stderr)
+        return None, None
+    folder = _output_folder(command, out)
+    return (spec, folder) if folder is not None else (None, None)
+
+
 def _calibrate(args) -> int:
     from .calibrate import calibrate
     from .runtime import Model
@@ -179,13 +191,8 @@ def _run(args) -> int:
     from .drivers import PathError
     from .paths import PathSpecError, read_path, run_path
     stem = FsPath(args.path).stem
-    try:
-        path = read_path(args.path)
-    except PathSpecError as exc:
-        print(f"symgran run: error: {exc}", file=sys.stderr)
-        return 2
-    out = _output_folder("run", args.out)
-    if out is None:
+    path, out = _read_with_folder("run", read_path, args.path, args.out)
+    if path is None:
         return 2
     model = None
     if args.generated:
@@ -225,20 +232,21 @@ def _sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         print(f"symgran sweep: error: --workers {args.workers}: must be an integer >= 1", file=sys.stderr)
         return 2
-    try:
-        sweep = read_sweep(args.sweep)
-    except InvalidInputError as exc:
-        print(f"symgran sweep: error: {exc}", file=sys.stderr)
-        return 2
-    out = _output_folder("sweep", args.out)
-    if out is None:
+    sweep, out = _read_with_folder("sweep", read_sweep, args.sweep, args.out)
+    if sweep is None:
         return 2
     try:
-        summary = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume)
+        summary = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+                            plots=not args.no_plots)
     except (InvalidInputError, DaskMissing) as exc:
         print(f"symgran sweep: error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {summary.csv}: {summary.points} points ({summary.ran} run now), {summary.failed} failed")
+    if summary.sobol is not None:
+        print(f"wrote {summary.sobol}" + ("" if args.no_plots else f" and {summary.sobol.with_suffix('.png')}"))
+    if summary.note:                    # a Sobol' design without its indices: the sweep is not what was asked
+        print(f"symgran sweep: {summary.note}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -326,6 +334,7 @@ def main(argv=None) -> int:
                    "running scheduler's address, tcp://host:8786")
     w.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local (default: cores)")
     w.add_argument("--resume", action="store_true", help="keep the rows of an interrupted sweep; run only the rest")
+    w.add_argument("--no-plots", action="store_true", help="no sobol.png for a Sobol' design")
     w.set_defaults(func=_sweep)
     k = sub.add_parser("cache", help="list (or --clear) the compiled C libraries cached by source hash")
     k.add_argument("--clear", action="store_true", help="remove every cached library (rebuilt on demand)")

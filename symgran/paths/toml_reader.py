@@ -28,15 +28,19 @@ STEP_KEYS = ({"label", "duration", "free", "until", "samples"} | set(L_NAMES) | 
 REPEAT_KEYS = {"label", "repeat", "step", "until", "samples"}
 
 
-def read_path(filename) -> Path:
+def read_text(filename, error=PathSpecError, what="a path"):
+    """The text of a TOML file, or ``error`` naming the file: unreadable, or not UTF-8."""
     filename = _FsPath(filename)
     try:
-        text = filename.read_text(encoding="utf-8")
+        return filename.read_text(encoding="utf-8")
     except OSError as exc:
-        raise PathSpecError(f"{filename}: cannot read: {exc.strerror}") from exc
+        raise error(f"{filename}: cannot read: {exc.strerror}") from exc
     except UnicodeDecodeError as exc:
-        raise PathSpecError(f"{filename}: not UTF-8 text (byte {exc.start}); a path is a TOML file") from exc
-    return parse_path(text, str(filename))
+        raise error(f"{filename}: not UTF-8 text (byte {exc.start}); {what} is a TOML file") from exc
+
+
+def read_path(filename) -> Path:
+    return parse_path(read_text(filename), str(filename))
 
 
 def _at(source, positions, section, key):

@@ -1,6 +1,7 @@
 """Run a sweep: check it against its model, hand its points to a scheduler, journal the results."""
 from __future__ import annotations
 
+import dataclasses
 import sys
 from contextlib import closing
 from dataclasses import dataclass
@@ -19,6 +20,8 @@ class SweepSummary:
     ran: int                    # this time (the rest were in the journal already)
     failed: int                 # of all points
     csv: object
+    sobol: object = None        # sobol.json, for a Sobol' design whose every point succeeded
+    note: str = ""              # why a Sobol' design has no indices
 
 
 def _tasks(sweep: Sweep, todo):
@@ -29,7 +32,8 @@ def _tasks(sweep: Sweep, todo):
             for k in sorted(todo)]
 
 
-def run_sweep(sweep: Sweep, out, scheduler="local", workers=None, resume=False, stream=None) -> SweepSummary:
+def run_sweep(sweep: Sweep, out, scheduler="local", workers=None, resume=False, stream=None,
+              plots=True) -> SweepSummary:
     """Run every point of ``sweep`` not yet in ``out/sweep.csv`` (all of them unless ``resume``).
 
     Bad input (a path that cannot be read, a varied name that is not the model's parameter, a
@@ -72,4 +76,13 @@ def run_sweep(sweep: Sweep, out, scheduler="local", workers=None, resume=False, 
             stream.write("\n")
     journal.finish()
     failed = sum(1 for row in journal.rows.values() if row[-2] != "ok")
-    return SweepSummary(len(points), len(todo), failed, journal.path)
+    summary = SweepSummary(len(points), len(todo), failed, journal.path)
+    if sweep.sobol is None:
+        return summary
+    from . import sobol
+    try:
+        result = sobol.indices(sweep, journal.rows)
+    except sobol.SobolError as exc:
+        return dataclasses.replace(summary, note=str(exc))
+    sobol.write(sweep, result, out, plots)
+    return dataclasses.replace(summary, sobol=out / "sobol.json")

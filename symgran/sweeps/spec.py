@@ -15,6 +15,7 @@ columns are its trajectory's -- is checked by ``Sweep.check`` once the model is 
 """
 from __future__ import annotations
 
+import inspect
 import itertools
 import math
 from dataclasses import dataclass
@@ -32,7 +33,8 @@ from ..runtime.validate import InvalidInputError
 
 __all__ = ["REDUCTIONS", "Report", "Sweep", "SweepSpecError", "read_sweep", "parse_sweep"]
 
-TOP_KEYS = {"path", "engine", "vary", "report"}
+TOP_KEYS = {"path", "engine", "vary", "sample", "report"}
+SAMPLE_KEYS = {"method", "n", "seed", "bounds"}
 MAX_POINTS = 1_000_000
 
 
@@ -77,14 +79,25 @@ class Sweep:
     axes: tuple                  # their values, one tuple per name
     reports: tuple               # Report, in the order written
     positions: Positions
+    sobol: tuple | None = None   # (n, seed) of a [sample] method = "sobol" design, else None (a grid)
 
     def at(self, section, key=None):
         line = self.positions.section_line(section, key)
         return f"{self.source}:{line}" if line else self.source
 
     def points(self):
-        """Every combination of the varied values, the last name varying fastest: [{name: value}]."""
-        return [dict(zip(self.names, combo)) for combo in itertools.product(*self.axes)]
+        """[{name: value}]: a grid's every combination, the last name varying fastest; a Sobol design's
+        matrices A and B (n points each), then AB_i (A with B's column i) for each name in turn."""
+        if self.sobol is None:
+            return [dict(zip(self.names, combo)) for combo in itertools.product(*self.axes)]
+        A, B = saltelli_matrices(self.sobol[0], self.sobol[1], self.axes)
+        d = len(self.names)
+        blocks = [A, B]
+        for i in range(d):
+            AB = A.copy()
+            AB[:, i] = B[:, i]
+            blocks.append(AB)
+        return [dict(zip(self.names, (float(v) for v in row))) for block in blocks for row in block]
 
     def check(self, parameter_names, columns):
         """Names that are the model's parameters and columns that its trajectory has, else the error."""
@@ -98,15 +111,21 @@ class Sweep:
                                      f"{report.column!r} is not one of the trajectory's: {', '.join(columns)}")
 
 
+def saltelli_matrices(n, seed, bounds):
+    """A and B (n x d each) of Saltelli's design: one scrambled Sobol' sequence of 2d columns, the
+    first d for A and the rest for B, scaled to the bounds (as ``scipy.stats.sobol_indices`` does)."""
+    from scipy.stats import qmc
+    d = len(bounds)
+    seeding = "rng" if "rng" in inspect.signature(qmc.Sobol).parameters else "seed"   # scipy >= 1.15: rng
+    unit = qmc.Sobol(d=2 * d, scramble=True, bits=64, **{seeding: seed}).random(n)
+    lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+    return lo + unit[:, :d] * (hi - lo), lo + unit[:, d:] * (hi - lo)
+
+
 def read_sweep(filename) -> Sweep:
+    from ..paths.toml_reader import read_text
     filename = FsPath(filename)
-    try:
-        text = filename.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SweepSpecError(f"{filename}: cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise SweepSpecError(f"{filename}: not UTF-8 text (byte {exc.start}); a sweep is a TOML file") from exc
-    return parse_sweep(text, str(filename), filename.resolve().parent)
+    return parse_sweep(read_text(filename, SweepSpecError, "a sweep"), str(filename), filename.resolve().parent)
 
 
 def _number(value, what):
@@ -164,14 +183,21 @@ def parse_sweep(text: str, source: str = "<sweep>", folder=None) -> Sweep:
     engine = data.get("engine")
     if engine is not None and not isinstance(engine, str):
         raise SweepSpecError(f"{at(None, 'engine')}: engine must be a string; got {engine!r}")
-    vary = data.get("vary")
-    if not isinstance(vary, dict) or not vary:
-        raise SweepSpecError(f"{at('vary')}: [vary] names at least one constant and its values")
-    names = tuple(vary)
-    axes = tuple(_axis(vary[name], f"{at('vary', name)}: vary.{name}") for name in names)
-    count = math.prod(len(a) for a in axes)
+    if ("vary" in data) == ("sample" in data):
+        raise SweepSpecError(f"{source}: a sweep has either [vary] (a grid) or [sample] (a Sobol' design)")
+    sobol = None
+    if "vary" in data:
+        vary = data["vary"]
+        if not isinstance(vary, dict) or not vary:
+            raise SweepSpecError(f"{at('vary')}: [vary] names at least one constant and its values")
+        names = tuple(vary)
+        axes = tuple(_axis(vary[name], f"{at('vary', name)}: vary.{name}") for name in names)
+        count = math.prod(len(a) for a in axes)
+    else:
+        names, axes, sobol, count = _sample(data["sample"], at)
     if count > MAX_POINTS:
-        raise SweepSpecError(f"{at('vary')}: [vary] makes {count} points; at most {MAX_POINTS}")
+        raise SweepSpecError(f"{at('vary' if sobol is None else 'sample')}: the sweep makes {count} points; at "
+                             f"most {MAX_POINTS}")
     report = data.get("report")
     if not isinstance(report, dict) or not report:
         raise SweepSpecError(f"{at('report')}: [report] names at least one value, e.g. "
@@ -189,4 +215,36 @@ def parse_sweep(text: str, source: str = "<sweep>", folder=None) -> Sweep:
             raise SweepSpecError(f"{what}: reduce = {spec['reduce']!r}; allowed: {', '.join(REDUCTIONS)}")
         reports.append(Report(name, spec["column"], spec["reduce"]))
     base = FsPath(folder) if folder is not None else FsPath.cwd()
-    return Sweep(source, base / path, path, engine, names, axes, tuple(reports), positions)
+    return Sweep(source, base / path, path, engine, names, axes, tuple(reports), positions, sobol)
+
+
+def _sample(sample, at):
+    """(names, bounds, (n, seed), points) of [sample] method = "sobol": n (a power of 2) points in
+    each of A and B, so n (d + 2) runs."""
+    if not isinstance(sample, dict):
+        raise SweepSpecError(f"{at('sample')}: [sample] must be a table")
+    for key in sample:
+        if key not in SAMPLE_KEYS:
+            raise SweepSpecError(f"{at('sample', key)}: unknown key sample.{key}; known: {', '.join(sorted(SAMPLE_KEYS))}")
+    if sample.get("method") != "sobol":
+        raise SweepSpecError(f"{at('sample', 'method')}: sample.method = {sample.get('method')!r}; allowed: 'sobol'")
+    n = sample.get("n")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 2 or n & (n - 1):
+        raise SweepSpecError(f"{at('sample', 'n')}: sample.n must be a power of 2, at least 2; got {n!r}")
+    seed = sample.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SweepSpecError(f"{at('sample', 'seed')}: sample.seed must be an integer >= 0; got {seed!r}")
+    bounds = sample.get("bounds")
+    if not isinstance(bounds, dict) or not bounds:
+        raise SweepSpecError(f"{at('sample', 'bounds')}: sample.bounds = {{name = [low, high], ...}}")
+    names, axes = tuple(bounds), []
+    for name in names:
+        what = f"{at('sample', 'bounds')}: sample.bounds.{name}"
+        pair = bounds[name]
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise SweepSpecError(f"{what}: [low, high]; got {pair!r}")
+        lo, hi = (_number(v, what) for v in pair)
+        if not lo < hi:
+            raise SweepSpecError(f"{what}: low < high; got [{lo!r}, {hi!r}]")
+        axes.append((lo, hi))
+    return names, tuple(axes), (n, seed), n * (len(names) + 2)

@@ -172,3 +172,67 @@ def test_without_dask_the_local_scheduler_says_how_to_get_it(folder, capsys, mon
     assert not (folder / "out" / "sweep.csv").exists()                # said before anything is written
     # sync needs no Dask
     assert main(["sweep", str(folder / "sweep.toml"), "--out", str(folder / "out"), "--scheduler", "sync"]) == 0
+
+
+SOBOL = """path = "shear.toml"
+[sample]
+method = "sobol"
+n = 8
+seed = 1
+bounds = {a2 = [20.0, 100.0], a4 = [100.0, 1000.0]}
+[report]
+max_T12 = {column = "T12", reduce = "max"}
+"""
+
+
+def test_a_sobol_design_gives_the_indices_of_each_reported_value(folder):
+    """Constant-volume shear: a4 acts only through <-D.I> (28), which is 0, so its indices are exactly
+    0, and a2 carries the variance (first order ~1 at n = 8).  The same check with G_s, which does
+    act, in place of a4 gives G_s an index: the check can fail."""
+    (folder / "sobol.toml").write_text(SOBOL)
+    assert main(["sweep", str(folder / "sobol.toml"), "--out", str(folder / "out"), "--scheduler", "sync"]) == 0
+    import json
+    doc = json.loads((folder / "out" / "sobol.json").read_text())
+    idx = doc["indices"]["max_T12"]
+    assert doc["points"] == 32 and len(_rows(folder / "out" / "sweep.csv")) == 32
+    assert idx["first_order"]["a4"] == 0.0 and idx["total_order"]["a4"] == 0.0
+    assert idx["first_order"]["a2"] > 0.85 and idx["total_order"]["a2"] > 0.85
+    assert (folder / "out" / "sobol.png").read_bytes()[:4] == b"\x89PNG"
+    # the design: A and B, then AB_i = A with B's column i
+    sweep = read_sweep(folder / "sobol.toml")
+    P = np.array([[p["a2"], p["a4"]] for p in sweep.points()])
+    A, B = P[:8], P[8:16]
+    np.testing.assert_array_equal(P[16:24], np.column_stack([B[:, 0], A[:, 1]]))
+    np.testing.assert_array_equal(P[24:32], np.column_stack([A[:, 0], B[:, 1]]))
+    assert np.all((P[:, 0] >= 20) & (P[:, 0] <= 100)) and len(np.unique(P[:16, 0])) == 16
+    (folder / "active.toml").write_text(SOBOL.replace("a4 = [100.0, 1000.0]", "G_s = [1e4, 4e4]"))
+    assert main(["sweep", str(folder / "active.toml"), "--out", str(folder / "active"), "--scheduler", "sync",
+                 "--no-plots"]) == 0
+    active = json.loads((folder / "active" / "sobol.json").read_text())["indices"]["max_T12"]
+    assert active["total_order"]["G_s"] > 0.05
+
+
+def test_a_sobol_design_with_a_failed_point_has_no_indices_and_exits_1(folder, capsys):
+    (folder / "sobol.toml").write_text(SOBOL.replace("a4 = [100.0, 1000.0]", "phi_J = [0.59, 0.64]"))
+    assert main(["sweep", str(folder / "sobol.toml"), "--out", str(folder / "out"), "--scheduler", "sync"]) == 1
+    err = capsys.readouterr().err
+    assert "points failed" in err and "Sobol' indices need every point" in err
+    assert not (folder / "out" / "sobol.json").exists() and (folder / "out" / "sweep.csv").exists()
+
+
+SAMPLE_BAD = {
+    "n not a power of 2": (SOBOL.replace("n = 8", "n = 6"), r"sweep.toml:4: sample.n must be a power of 2"),
+    "low >= high": (SOBOL.replace("[20.0, 100.0]", "[100.0, 20.0]"), r"sample.bounds.a2: low < high"),
+    "method": (SOBOL.replace('"sobol"', '"lhs"'), r"sweep.toml:3: sample.method = 'lhs'; allowed: 'sobol'"),
+    "both designs": (SOBOL + '[vary]\na2 = {values = [1.0]}\n', r"either \[vary\] \(a grid\) or \[sample\]"),
+}
+
+
+@pytest.mark.parametrize("case", list(SAMPLE_BAD), ids=list(SAMPLE_BAD))
+def test_bad_sobol_designs_exit_2(folder, capsys, case):
+    text, message = SAMPLE_BAD[case]
+    (folder / "sweep.toml").write_text(text)
+    assert main(["sweep", str(folder / "sweep.toml"), "--out", str(folder / "out"), "--scheduler", "sync"]) == 2
+    import re
+    err = capsys.readouterr().err
+    assert re.search(message, err) and "Traceback" not in err, err
