@@ -35,8 +35,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 from .rates import I3, _isotropic_split, branch_slope
 
@@ -100,6 +98,8 @@ def follow(model, P, fd, Lp_fun, target_fun, sigma, t0, x0, outputs, rtol=1e-10,
     ``x0``: the model's states, J, gamma.  ``Lp_fun(t)``: the prescribed L (9); ``target_fun(t)``:
     (targets, their rates).  ``u0``: the freed rates at the start (with several freed rates, the
     non-isotropic ones start there).  Returns a :class:`FoldOutcome`."""
+    from scipy.integrate import solve_ivp      # here: importing scipy.integrate costs 0.6 s, rarely needed
+    from scipy.optimize import brentq
     kern = model.kernels()
     n = model.n_x
     k = len(fd.names)
