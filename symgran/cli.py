@@ -250,6 +250,33 @@ def _sweep(args) -> int:
     return 0
 
 
+def _fit(args) -> int:
+    """Constants fitted to measured curves and targets: DIR/fit.json and DIR/fit_NAME.png (docs/fitting.md)."""
+    from .drivers import PathError
+    import numpy as np
+
+    from .fitting import read_fit, run_fit, write
+    from .runtime.validate import InvalidInputError
+    fit, out = _read_with_folder("fit", read_fit, args.fit, args.out)
+    if fit is None:
+        return 2
+    try:
+        result = run_fit(fit)
+    except InvalidInputError as exc:
+        print(f"symgran fit: error: {exc}", file=sys.stderr)
+        return 2
+    except PathError as exc:
+        print(f"symgran fit: {args.fit}: a run of the fit failed: {exc}", file=sys.stderr)
+        return 1
+    for path in write(fit, result, out, plots=not args.no_plots):
+        print(f"wrote {path}")
+    for name, value, err in zip(result.names, result.parameters, result.std_errors):
+        print(f"  {name} = {value:.6g} +- {err:.2g}" if np.isfinite(err) else f"  {name} = {value:.6g} (not determined)")
+    for combination in result.undetermined:
+        print(f"  the data do not determine {combination}")
+    return 0 if result.success else 1
+
+
 def _cache(args) -> int:
     """The compiled-library cache: where it is and what it holds, or empty it."""
     import shutil
@@ -336,6 +363,11 @@ def main(argv=None) -> int:
     w.add_argument("--resume", action="store_true", help="keep the rows of an interrupted sweep; run only the rest")
     w.add_argument("--no-plots", action="store_true", help="no sobol.png for a Sobol' design")
     w.set_defaults(func=_sweep)
+    f = sub.add_parser("fit", help="fit constants to measured curves and targets (docs/fitting.md): fit.json")
+    f.add_argument("fit", help="the fit's TOML file")
+    f.add_argument("--out", default="out", help="output folder (default: out)")
+    f.add_argument("--no-plots", action="store_true")
+    f.set_defaults(func=_fit)
     k = sub.add_parser("cache", help="list (or --clear) the compiled C libraries cached by source hash")
     k.add_argument("--clear", action="store_true", help="remove every cached library (rebuilt on demand)")
     k.set_defaults(func=_cache)

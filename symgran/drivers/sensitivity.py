@@ -7,7 +7,9 @@ computes with CVODES' forward sensitivity equations; the steps are chained,
 
     S_{k+1}(t_j) = d x(t_j)/d x_k  S_k  +  d x(t_j)/d P,
 
-with S_0 = 0 (the initial state does not depend on the parameters).  A column of the trajectory
+with S_0 = 0 (the initial state does not depend on the parameters); CasADi differentiates each
+step along the fitted directions only, its start moved along S_k, so CVODES carries as many
+sensitivities as there are fitted constants.  A column of the trajectory
 (a stress component, p, a model output) is a function c(x, L, P) of the state, the prescribed L
 and the parameters, so dc/dP = (dc/dx) S + dc/dP, both from the generated CasADi graph.
 Strain-rate steps only: held stresses (IDAS) and couplings are not covered yet.
@@ -18,7 +20,8 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.model import Model, load_generated_module
-from .strain_path import StrainSegments, partial_trajectory, step_grid
+from .strain_path import PathError, StrainSegments, partial_trajectory, step_grid
+from .sundials import said
 
 __all__ = ["Sensitivities", "strain_path_sensitivities"]
 
@@ -41,13 +44,18 @@ class Sensitivities:
         return self._columns[name]
 
 
-def _step_sensitivity(built):
-    """A Function (x0, p_full) -> (xf (n_x, n_out), d vec(xf)/d x0, d vec(xf)/d p_full) for a built step."""
+def _step_sensitivity(built, columns):
+    """A Function (x0, p_full, S) -> (xf (n_x, n_out), d vec(xf)/d theta) for a built step: the start
+    x0 + S theta and the parameters p_full + E theta (E selects ``columns`` of p_full) moved along
+    the k fitted directions theta only, so CVODES integrates k sensitivities, not n_x + n_p."""
     F = built.integrator
-    x0, p = ca.MX.sym("x0", F.size1_in("x0")), ca.MX.sym("p", F.size1_in("p"))
-    xf = F(x0=x0, p=p)["xf"]
-    xv = ca.vec(xf)                                   # column-major: the outputs' states, one after another
-    return ca.Function("sensitivity", [x0, p], [xf, ca.jacobian(xv, x0), ca.jacobian(xv, p)])
+    n_x, n_p, k = F.size1_in("x0"), F.size1_in("p"), len(columns)
+    x0, p, S, theta = ca.MX.sym("x0", n_x), ca.MX.sym("p", n_p), ca.MX.sym("S", n_x, k), ca.MX.sym("theta", k)
+    E = np.zeros((n_p, k))
+    E[columns, np.arange(k)] = 1.0
+    xf = F(x0=x0 + ca.mtimes(S, theta), p=p + ca.mtimes(ca.DM(E), theta))["xf"]
+    J = ca.substitute(ca.jacobian(ca.vec(xf), theta), theta, ca.DM.zeros(k))
+    return ca.Function("sensitivity", [x0, p, S], [ca.substitute(xf, theta, ca.DM.zeros(k)), J])
 
 
 def strain_path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=1e-10, atol=1e-12, samples=200,
@@ -74,11 +82,14 @@ def strain_path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=1e-10, 
         if k == 0:
             L_out.append(run.L_at_start(state, step, t_start, len(grid)))
         P_full = built.parameters(P, t_start, step.duration)
-        xf, J_x0, J_p = (np.array(v) for v in _step_sensitivity(built)(state - built.offset, P_full))
+        try:
+            xf, J = (np.array(v) for v in _step_sensitivity(built, columns)(state - built.offset, P_full, S))
+        except RuntimeError as exc:
+            raise PathError(f"the sensitivities of step {k + 1} ({step.label or 'unnamed'}) failed after t = "
+                            f"{float(t_start)!r}: {said(exc)}",
+                            partial_trajectory(model, P, T_out, X_out, L_out, Sg_out)) from exc
         X = xf.T + built.offset
-        J_x0 = J_x0.reshape(len(grid), n_full, n_full)
-        J_p = J_p.reshape(len(grid), n_full, -1)[:, :, columns]
-        D = J_x0 @ S + J_p                                                   # (n_out, n_full, n_wrt)
+        D = J.reshape(len(grid), n_full, len(wrt))                           # (n_out, n_full, n_wrt)
         T_out.append(grid), X_out.append(X), Sg_out.append(np.full(len(grid), k)), D_out.append(D)
         L_out.append(built.L_values_on_grid(X, P_full))
         state, S, t_start = X[-1], D[-1], grid[-1]

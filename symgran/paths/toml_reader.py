@@ -39,6 +39,32 @@ def read_text(filename, error=PathSpecError, what="a path"):
         raise error(f"{filename}: not UTF-8 text (byte {exc.start}); {what} is a TOML file") from exc
 
 
+def load_toml(text, source, error, top_keys):
+    """(the table of ``text``, ``at(section, key)`` -> "file:line") for a TOML input file whose top-level
+    keys must be among ``top_keys``; a parse error or an unknown key raises ``error``."""
+    positions = Positions(text.splitlines())
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{source}: not valid TOML: {exc}") from exc
+
+    def at(section, key=None):
+        line = positions.section_line(section, key)
+        return f"{source}:{line}" if line else source
+
+    for key in data:
+        if key not in top_keys:
+            raise error(f"{at(None, key)}: unknown key {key!r}; known: {', '.join(sorted(top_keys))}")
+    return data, at, positions
+
+
+def finite_number(value, what, error):
+    """``value`` as a float when it is a finite number (never a boolean), else ``error`` naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise error(f"{what}: must be a finite number; got {value!r}")
+    return float(value)
+
+
 def read_path(filename) -> Path:
     return parse_path(read_text(filename), str(filename))
 

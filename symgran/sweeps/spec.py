@@ -23,12 +23,8 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-try:
-    import tomllib
-except ModuleNotFoundError:      # Python 3.10
-    import tomli as tomllib
-
 from ..paths.positions import Positions
+from ..paths.toml_reader import finite_number, load_toml
 from ..runtime.validate import InvalidInputError
 
 __all__ = ["REDUCTIONS", "Report", "Sweep", "SweepSpecError", "read_sweep", "parse_sweep"]
@@ -129,9 +125,7 @@ def read_sweep(filename) -> Sweep:
 
 
 def _number(value, what):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SweepSpecError(f"{what}: must be a finite number; got {value!r}")
-    return float(value)
+    return finite_number(value, what, SweepSpecError)
 
 
 def _axis(spec, what):
@@ -164,19 +158,7 @@ def _axis(spec, what):
 
 def parse_sweep(text: str, source: str = "<sweep>", folder=None) -> Sweep:
     """The sweep in ``text``; ``folder``: where its relative path is resolved (default: here)."""
-    positions = Positions(text.splitlines())
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepSpecError(f"{source}: not valid TOML: {exc}") from exc
-
-    def at(section, key=None):
-        line = positions.section_line(section, key)
-        return f"{source}:{line}" if line else source
-
-    for key in data:
-        if key not in TOP_KEYS:
-            raise SweepSpecError(f"{at(None, key)}: unknown key {key!r}; known: {', '.join(sorted(TOP_KEYS))}")
+    data, at, positions = load_toml(text, source, SweepSpecError, TOP_KEYS)
     path = data.get("path")
     if not isinstance(path, str) or not path:
         raise SweepSpecError(f"{at(None, 'path')}: path = \"...\" names the load path to sweep")

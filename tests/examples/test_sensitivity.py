@@ -64,9 +64,9 @@ def test_without_the_chain_through_steps_the_check_fails(model, P, monkeypatch):
     second step's sensitivities are wrong, and the comparison above catches it."""
     real = sensitivity._step_sensitivity
 
-    def unchained(built):
-        fn = real(built)
-        return lambda x0, p: (lambda out: (out[0], 0 * out[1], out[2]))(fn(x0, p))
+    def unchained(built, columns):
+        fn = real(built, columns)
+        return lambda x0, p, S: fn(x0, p, 0 * S)
     monkeypatch.setattr(sensitivity, "_step_sensitivity", unchained)
     broken = strain_path_sensitivities(model, _start(), _steps(), ("a2",), **TIGHT)
     grad = _central(model, P, "a2", "T12")
