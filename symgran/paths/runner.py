@@ -134,6 +134,7 @@ class ExpressionDomainError(PathError):
         self.key = key
 
 
+CHECK_ROWS = 512            # rows appended between the vectorised checks of the states' invariants
 THIS_STEP = "this step"     # what a driver's message calls the step the runner's prefix has named
 
 
@@ -194,35 +195,63 @@ class _Run:
         self._sub_steps = {}          # (id(step), a, b) -> (step, StrainStep on the local clock): one per cycle
         self._prescribed = {}         # (key, Expression) -> its CasADi function of t, for the domain check
         self.nested = _nested(path.steps)
+        self._unchecked = []          # (index in self.T, label) of the pieces appended since the last check
+        self._unchecked_rows = 0
 
     # -- rows -----------------------------------------------------------------------------------------
+    def _cycle_row(self):
+        return np.asarray(self.cycles + (0,) * (2 - len(self.cycles)), dtype=float)
+
     def _append(self, t, X, L, label):
         if not self.L:        # the path's first row: L at its start, from the first piece
             self.L.append(np.asarray(self._L_start, dtype=float).reshape(1, 9))
-        bad = state_violation(self.model, X, self.mass0, self.P)
-        if bad is not None:   # nothing past the first row that breaks the state's invariants is kept
-            k, what = bad
-            self.bar.close()
-            state = X[k, :self.model.n_x].tolist()
-            raise PathError(f"{label}: {what} at t = {float(t[k])!r} s, state {state}; the integrator "
-                            f"no longer holds the state (a tighter rtol may)",
-                            self.trajectory((t[:k], X[:k], L[:k])))
         self.T.append(t)
         self.X.append(X)
         self.L.append(L)
         self.S.append(np.full(len(t), self.number))
-        self.C.append(np.tile(np.asarray(self.cycles + (0,) * (2 - len(self.cycles)), dtype=float), (len(t), 1)))
+        self.C.append(np.tile(self._cycle_row(), (len(t), 1)))
         self.state, self.t = X[-1], float(t[-1])
+        self._unchecked.append((len(self.T) - 1, label))
+        self._unchecked_rows += len(t)
+        if self._unchecked_rows >= CHECK_ROWS:
+            self.check()
 
-    def trajectory(self, extra_rows=None):
-        """Everything computed so far (and ``extra_rows`` = (t, X, L) of a failed piece) as a Trajectory."""
+    def check(self):
+        """Check the rows appended since the last check against the state's invariants
+        (``state_violation``), in one vectorised call; the first row that breaks them raises the
+        PathError, with every row before it and none after (so the check's batching changes no
+        result: ``run_path`` also checks before it reports any other failure, and at the end)."""
+        pending, self._unchecked, self._unchecked_rows = self._unchecked, [], 0
+        if not pending:
+            return
+        first = pending[0][0]
+        bad = state_violation(self.model, np.concatenate(self.X[first:]), self.mass0, self.P)
+        if bad is None:
+            return
+        k, what = bad
+        ends = np.cumsum([len(x) for x in self.X[first:]])
+        block = first + int(np.searchsorted(ends, k, side="right"))
+        j = k - (int(ends[block - first - 1]) if block > first else 0)
+        label = dict(pending)[block]
+        t, X, L, step, cycle = self.T[block], self.X[block], self.L[block], self.S[block][0], self.C[block - 1][0]
+        del self.T[block:], self.X[block:], self.L[block:], self.S[block:], self.C[block - 1:]
+        self.bar.close()
+        state = X[j, :self.model.n_x].tolist()
+        raise PathError(f"{label}: {what} at t = {float(t[j])!r} s, state {state}; the integrator "
+                        f"no longer holds the state (a tighter rtol may)",
+                        self.trajectory((t[:j], X[:j], L[:j]), step, cycle))
+
+    def trajectory(self, extra_rows=None, step=None, cycle=None):
+        """Everything computed so far (and ``extra_rows`` = (t, X, L) of a failed piece, of the step
+        running unless ``step`` and ``cycle`` say otherwise) as a Trajectory."""
         T, X, L, S, C = list(self.T), list(self.X), list(self.L), list(self.S), list(self.C)
         if not L:
             L = [np.zeros((1, 9))]
         if extra_rows is not None and len(extra_rows[0]):
             t, x, l = extra_rows
-            T.append(t), X.append(x), L.append(l), S.append(np.full(len(t), self.number))
-            C.append(np.tile(np.asarray(self.cycles + (0,) * (2 - len(self.cycles)), dtype=float), (len(t), 1)))
+            T.append(t), X.append(x), L.append(l)
+            S.append(np.full(len(t), self.number if step is None else step))
+            C.append(np.tile(self._cycle_row() if cycle is None else cycle, (len(t), 1)))
         traj = partial_trajectory(self.model, self.P, T, X, L, S, self.strain.extra_names)
         cyc = np.concatenate([np.zeros((1, 2))] + C)
         traj.columns["step"] = traj.step_index + 1.0
@@ -445,8 +474,13 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
     x = initial_state(model, P, path.initial, path.source)
     bar = progress if progress is not None else Progress(sum(s.duration for s in path.steps))
     run = _Run(path, model, P, engine, x, bar)
-    for n, node in enumerate(path.steps):
-        run.run(node, (n,), (node,))
+    try:
+        for n, node in enumerate(path.steps):
+            run.run(node, (n,), (node,))
+    except PathError as exc:
+        run.check()           # a state that broke the invariants before the failure is what is reported
+        raise exc
+    run.check()
     bar.close()
     traj = run.trajectory()
     bad = traj.first_violation()

@@ -120,3 +120,27 @@ def test_sundials_flags_are_said_in_words():
         "IDASolve returned IDA_CONV_FAIL: the Newton iteration")
     assert said(RuntimeError('CVode returned "CV_SOMETHING_NEW".')) == "CVode returned CV_SOMETHING_NEW"
     assert said(RuntimeError("first line\nsecond")) == "first line" and said(RuntimeError()) == "RuntimeError"
+
+
+@pytest.mark.parametrize("rows", [1, 7, 100_000])
+def test_the_invariants_checked_in_batches_stop_the_run_where_they_did_one_piece_at_a_time(model, monkeypatch, rows):
+    """A repeat whose loose tolerance lets the mass balance drift in its second cycle: checked after
+    every piece (CHECK_ROWS = 1), every 7 rows, or only at the end, the run stops with the same
+    message and the same rows -- the batching changes nothing but the cost."""
+    import symgran.paths.runner as runner
+    text = ('rtol = 1e-6\nsamples = 60\n[initial]\nphi_s = 0.6\n[[step]]\nlabel = "cycles"\nrepeat = 6\n'
+            '  [[step.step]]\n  label = "squeeze"\n  duration = 0.2\n  J = {ramp = [1.0, 0.98]}\n'
+            '  [[step.step]]\n  label = "release"\n  duration = 0.2\n  J = {ramp = [0.98, 1.0]}\n')
+    monkeypatch.setattr(runner, "CHECK_ROWS", 1)
+    with pytest.raises(PathError) as one:
+        run_path(parse_path(text), model=model)
+    monkeypatch.setattr(runner, "CHECK_ROWS", rows)
+    with pytest.raises(PathError) as batched:
+        run_path(parse_path(text), model=model)
+    assert "cycle 2: the mass balance rho J drifted" in str(one.value)
+    assert str(batched.value) == str(one.value)
+    a, b = one.value.partial, batched.value.partial
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.x, b.x)
+    for name in ("step", "cycle", "L11"):
+        np.testing.assert_array_equal(a.columns[name], b.columns[name])
