@@ -26,7 +26,7 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from ..paths.toml_reader import finite_number, load_toml
+from ..paths.toml_reader import bounds_table, finite_number, load_toml, read_input
 from ..runtime.validate import InvalidInputError
 
 __all__ = ["Curve", "DataSet", "Fit", "FitSpecError", "Target", "parse_fit", "read_fit"]
@@ -79,9 +79,8 @@ class Fit:
 
 
 def read_fit(filename) -> Fit:
-    from ..paths.toml_reader import read_text
-    filename = FsPath(filename)
-    return parse_fit(read_text(filename, FitSpecError, "a fit"), str(filename), filename.resolve().parent)
+    """The fit in ``filename``, its relative paths resolved against the file's folder."""
+    return read_input(filename, parse_fit, FitSpecError, "a fit")
 
 
 def _number(value, what):
@@ -203,20 +202,8 @@ def parse_fit(text: str, source: str = "<fit>", folder=None) -> Fit:
     for key in fit:
         if key not in FIT_KEYS:
             raise FitSpecError(f"{at('fit', key)}: unknown key fit.{key}; known: {', '.join(sorted(FIT_KEYS))}")
-    params = fit.get("parameters")
-    if not isinstance(params, dict) or not params:
-        raise FitSpecError(f"{at('fit', 'parameters')}: fit.parameters = {{name = [low, high], ...}}")
-    names, lower, upper = tuple(params), [], []
-    for name in names:
-        what = f"{at('fit', 'parameters')}: fit.parameters.{name}"
-        pair = params[name]
-        if not isinstance(pair, list) or len(pair) != 2:
-            raise FitSpecError(f"{what}: [low, high]; got {pair!r}")
-        lo, hi = (_number(v, what) for v in pair)
-        if not lo < hi:
-            raise FitSpecError(f"{what}: low < high; got [{lo!r}, {hi!r}]")
-        lower.append(lo)
-        upper.append(hi)
+    names, bounds = bounds_table(fit.get("parameters"), f"{at('fit', 'parameters')}: fit.parameters", FitSpecError)
+    lower, upper = [b[0] for b in bounds], [b[1] for b in bounds]
     start = fit.get("start", {})
     if not isinstance(start, dict) or set(start) - set(names):
         raise FitSpecError(f"{at('fit', 'start')}: fit.start gives start values of fitted constants only; got {start!r}")

@@ -39,6 +39,13 @@ def read_text(filename, error=PathSpecError, what="a path"):
         raise error(f"{filename}: not UTF-8 text (byte {exc.start}); {what} is a TOML file") from exc
 
 
+def read_input(filename, parse, error, what):
+    """``parse(text, source, folder)`` of a TOML input file (a sweep, a fit) that names other files
+    relative to its own folder; an unreadable file raises ``error``."""
+    filename = _FsPath(filename)
+    return parse(read_text(filename, error, what), str(filename), filename.resolve().parent)
+
+
 def load_toml(text, source, error, top_keys):
     """(the table of ``text``, ``at(section, key)`` -> "file:line") for a TOML input file whose top-level
     keys must be among ``top_keys``; a parse error or an unknown key raises ``error``."""
@@ -63,6 +70,23 @@ def finite_number(value, what, error):
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise error(f"{what}: must be a finite number; got {value!r}")
     return float(value)
+
+
+def bounds_table(table, what, error):
+    """(names, ((low, high), ...)) of a TOML table {name = [low, high], ...} with low < high, finite;
+    ``what`` names the table in errors ("file:line: fit.parameters")."""
+    if not isinstance(table, dict) or not table:
+        raise error(f"{what} = {{name = [low, high], ...}}")
+    bounds = []
+    for name, pair in table.items():
+        where = f"{what}.{name}"
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise error(f"{where}: [low, high]; got {pair!r}")
+        lo, hi = (finite_number(v, where, error) for v in pair)
+        if not lo < hi:
+            raise error(f"{where}: low < high; got [{lo!r}, {hi!r}]")
+        bounds.append((lo, hi))
+    return tuple(table), tuple(bounds)
 
 
 def read_path(filename) -> Path:

@@ -24,7 +24,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from ..paths.positions import Positions
-from ..paths.toml_reader import finite_number, load_toml
+from ..paths.toml_reader import bounds_table, finite_number, load_toml, read_input
 from ..runtime.validate import InvalidInputError
 
 __all__ = ["REDUCTIONS", "Report", "Sweep", "SweepSpecError", "read_sweep", "parse_sweep"]
@@ -119,9 +119,8 @@ def saltelli_matrices(n, seed, bounds):
 
 
 def read_sweep(filename) -> Sweep:
-    from ..paths.toml_reader import read_text
-    filename = FsPath(filename)
-    return parse_sweep(read_text(filename, SweepSpecError, "a sweep"), str(filename), filename.resolve().parent)
+    """The sweep in ``filename``, its relative path resolved against the file's folder."""
+    return read_input(filename, parse_sweep, SweepSpecError, "a sweep")
 
 
 def _number(value, what):
@@ -216,17 +215,5 @@ def _sample(sample, at):
     seed = sample.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SweepSpecError(f"{at('sample', 'seed')}: sample.seed must be an integer >= 0; got {seed!r}")
-    bounds = sample.get("bounds")
-    if not isinstance(bounds, dict) or not bounds:
-        raise SweepSpecError(f"{at('sample', 'bounds')}: sample.bounds = {{name = [low, high], ...}}")
-    names, axes = tuple(bounds), []
-    for name in names:
-        what = f"{at('sample', 'bounds')}: sample.bounds.{name}"
-        pair = bounds[name]
-        if not isinstance(pair, list) or len(pair) != 2:
-            raise SweepSpecError(f"{what}: [low, high]; got {pair!r}")
-        lo, hi = (_number(v, what) for v in pair)
-        if not lo < hi:
-            raise SweepSpecError(f"{what}: low < high; got [{lo!r}, {hi!r}]")
-        axes.append((lo, hi))
-    return names, tuple(axes), (n, seed), n * (len(names) + 2)
+    names, axes = bounds_table(sample.get("bounds"), f"{at('sample', 'bounds')}: sample.bounds", SweepSpecError)
+    return names, axes, (n, seed), n * (len(names) + 2)
