@@ -24,7 +24,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import sympy as sp
 
 from ..symbolic.derive import STRESS_NAMES, DerivedModel
 from ..symbolic.guards import derivative

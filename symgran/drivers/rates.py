@@ -28,7 +28,7 @@ The report gives the pressure rate at c = 0 and its one-sided slopes along c
 (r0 and s+, in units of the dilation slope), read from the generated code at
 the D' of the compaction root: with r0 < 0 a root needs compaction, and it
 exists only while s+ > 0.  For the granular model these are (77)-(79) of the
-paper, with the factor 1 - eps_v of ERRATA (docs/engines.md; a test compares
+paper, corrected as ERRATA says (docs/engines.md; a test compares
 them with the formulas, typed there only).  The decision itself is the branch
 solves, not these numbers.
 """

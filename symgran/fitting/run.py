@@ -48,7 +48,7 @@ class FitResult:
 
 
 def _combination(v, names):
-    """A null direction as text: "a3" alone, or "a2 - 0.5 G_s" (scaled so its largest entry is 1)."""
+    """A null direction as text: "tau" alone, or "G - 0.5 K" (scaled so its largest entry is 1)."""
     v = v / v[np.argmax(np.abs(v))]
     terms = [(c, n) for c, n in zip(v, names) if abs(c) > 1e-3]
     if len(terms) == 1:

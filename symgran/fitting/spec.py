@@ -11,8 +11,8 @@ normalise = {p = "initial"}       # optional: compare p/p(0), data and model eac
 path = "shear.toml"
 targets = {T12 = {reduce = "max", value = 0.28}}      # optional weight (default 1/|value|)
 [fit]
-parameters = {a2 = [1.0, 200.0], G_s = [1e3, 1e5]}   # bounds
-start = {a2 = 30.0}               # optional; default: the model's value (or the path's)
+parameters = {G = [1e3, 1e5], tau = [0.01, 10.0]}   # bounds
+start = {tau = 1.0}                 # optional; default: the model's value (or the path's)
 ```
 
 Relative paths are resolved against the fit file's folder.  Every error names the file, the line

@@ -184,7 +184,7 @@ class StateLayout:
             c = self.tensor["components"]
             i = self.tensor["index"]
             b = {k: float(table.get(k, 1.0 if k in c[:3] else 0.0)) for k in c}
-            if c[2] not in table:   # det B = b33 (b11 b22 - b12^2) + (terms without b33) = 1
+            if c[2] not in table:   # det B = B33 (B11 B22 - B12^2) + (terms without B33) = 1
                 B = np.array([[b[c[0]], b[c[3]], b[c[4]]], [b[c[3]], b[c[1]], b[c[5]]], [b[c[4]], b[c[5]], 0.0]])
                 minor = b[c[0]] * b[c[1]] - b[c[3]] ** 2
                 b[c[2]] = (1.0 - np.linalg.det(B)) / minor

@@ -40,7 +40,7 @@ def load_generated_module(name: str, backend: str, directory=None):
 class Model:
     """Checked access to one generated model.
 
-    >>> m = Model("granular"); p = m.parameters(G_s=2e4); f = m.rhs(x, L, p)   # a model by name
+    >>> m = Model("my_model"); p = m.parameters(G=2e4); f = m.rhs(x, L, p)   # a model by name
     """
 
     def __init__(self, name: str, directory=None, det_tol: float = 1e-8):

@@ -5,7 +5,7 @@ import numpy as np
 
 __all__ = ["SYM_INDEX", "sym_matrix", "sym_components"]
 
-#: The same order as ``symgran.symbolic.tensors.SYM_INDEX`` (b11 b22 b33 b12 b13 b23; T11 ... T23).
+#: The same order as ``symgran.symbolic.tensors.SYM_INDEX`` (11 22 33 12 13 23: B11 ... B23, T11 ... T23).
 SYM_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 

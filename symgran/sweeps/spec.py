@@ -3,8 +3,8 @@
 ```toml
 path = "fig4_like.toml"                 # relative to this file's folder
 [vary]                                  # the grid: every combination, in the order written
-a2 = {range = [20.0, 100.0], n = 5}     # n values from start to end (log = true: geometric)
-a4 = {values = [100.0, 300.0, 1000.0]}
+G = {range = [1e4, 5e4], n = 5}        # n values from start to end (log = true: geometric)
+tau = {values = [0.1, 1.0, 10.0]}
 [report]
 min_p = {column = "p", reduce = "min"}  # min, max, first, last, t_at_min, t_at_max
 ```

@@ -43,7 +43,7 @@ class PosPow(sp.Function):
     @classmethod
     def eval(cls, u, k):
         # Decided by SymPy's assumptions, so that a branch substitution (e.g.
-        # J_se = 1 + delta with delta > 0) resolves the guard symbolically.
+        # J_el = 1 + delta with delta > 0) resolves the guard symbolically.
         if u.is_positive:
             return u ** k
         if u.is_nonpositive:
@@ -107,7 +107,7 @@ def ratio_law(law, argument, numerator, denominator, at_zero_numerator):
     """A law f(X) evaluated at X = numerator/denominator, free of the division.
 
     The law is written once, as the paper prints it, in its argument X (for
-    example mu(I*) of (42) or phi_c(I) of (26)).  Here X = n/d with n, d >= 0,
+    example a friction law mu(I) of an inertial number I = n/d).  Here X = n/d with n, d >= 0,
     and d = 0 (no contact, p = 0) is a real state where X = +infinity.  The law
     is rewritten as one fraction in n and d, which is finite at d = 0 and
     equals the limit X -> +infinity there.  At n = 0 the value is the law's

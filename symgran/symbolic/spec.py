@@ -100,7 +100,7 @@ class Certificate:
     alternative is ``(label, substitutions)``; the verifier checks every
     combination.  ``margins`` are substitutions applied in every branch so
     that SymPy's assumptions can decide signs (for example
-    phi_s = phi_J/(1 + w) with w > 0 encodes 0 < phi_s < phi_J).
+    x = x_max/(1 + w) with w > 0 encodes 0 < x < x_max).
     """
 
     terms: tuple[tuple[str, sp.Expr], ...]
@@ -249,7 +249,7 @@ class ModelBuilder:
         against the elastic rates at :meth:`build`.  ``lower``/``upper``: the admissible interval,
         numbers or expressions of parameters; ``sample``: the pieces ``symgran verify`` draws from
         (required); ``smooth``: pieces away from kinks for the Jacobian check (default ``sample``);
-        ``aliases``: ``{"eps_v": "1 - eps_v"}`` lets an initial table give the state through another
+        ``aliases``: ``{"strain": "1 - strain"}`` lets an initial table give the state through another
         quantity.
         """
         self._new_names([name])
@@ -327,7 +327,7 @@ class ModelBuilder:
     def branch(self, label: str, condition: str):
         """A region the falsification of D >= 0 must sample (``symgran verify`` fails when none
         falls in it): ``condition`` over state, input, output and parameter names, e.g.
-        ``"Gamma > 0 and phi_s < phi_c"`` (read by ``symgran.runtime.conditions``)."""
+        ``"Gamma > 0 and q < q_max"`` (read by ``symgran.runtime.conditions``)."""
         if not label or any(b[0] == label for b in self._branches):
             raise SpecError(f"branch {label!r}: the label must be new and not empty")
         self._branches.append((label, str(condition)))
@@ -438,16 +438,15 @@ class ModelBuilder:
         """Cauchy stress derived from the energy: T·D = ρ Σ̇ for every elastic process.
 
         With ẋ_el linear in L, ρ ∂Σ/∂x·ẋ_el = T_full : L, so
-        T_full = ∂(ρ ∂Σ/∂x·ẋ_el)/∂L and T = sym(T_full).  For (18) this is (13)
-        with ρ = ρ_sz φs/J_se: p = φs ρ_sz ∂Σ/∂εv, T' = 2ρ ∂Σ/∂α1 B̄e'.  The
-        skew part, zero for an objective energy, is kept for verification.
+        T_full = ∂(ρ ∂Σ/∂x·ẋ_el)/∂L and T = sym(T_full) (for the paper's energy (18), its (13)).
+        The skew part, zero for an objective energy, is kept for verification.
         """
         if self._stress_override is not None:
             return self._stress_override
         if self._stress_cache is None:
             self._require("elastic")
             power = self.energy_rate_along(self._elastic)
-            # expand: the deviatoric parts' traces then cancel exactly (p = 0 exactly when eps_v = 0)
+            # expand: the deviatoric parts' traces then cancel exactly (p = 0 exactly at zero volumetric strain)
             full = sp.Matrix(3, 3, lambda i, j: sp.expand(sp.diff(power, self.L[i, j])))
             self._stress_cache = (t.sym(full), t.skew(full))
         return self._stress_cache[0]

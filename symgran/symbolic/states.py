@@ -3,9 +3,9 @@
 A model's state is a sequence of groups, in declaration order:
 
 * :class:`ScalarState`: one component, with its admissible interval (bounds are
-  numbers or expressions of parameters, e.g. ``"phi_J"``), its elastic kinematics
-  (``"volumetric"``: x' = x tr L when every inelastic mechanism is off, as J_se
-  in (6) or J = det F; ``"internal"``: x' = 0, as φs or a hardening variable), the
+  numbers or expressions of parameters, e.g. ``"q_max"``), its elastic kinematics
+  (``"volumetric"``: x' = x tr L when every inelastic mechanism is off, as an elastic
+  dilatation or J = det F; ``"internal"``: x' = 0, as a hardening variable), the
   reference value the integrators subtract (1 for a volume ratio: its
   elastic strain then keeps its relative precision), the value an initial
   table may leave out, and the sampling domain of ``symgran verify``;
@@ -19,7 +19,7 @@ material-point update.  Nothing outside ``derivations/`` names a state.
 
 Sampling pieces (:func:`uniform`, :func:`log_gap`) draw one scalar; a list of
 them is a mixture with the given weights.  Their numbers may be expressions of
-parameters (``"0.999*phi_J"``), read by ``symgran.runtime.conditions``.
+parameters (``"0.999*q_max"``), read by ``symgran.runtime.conditions``.
 """
 from __future__ import annotations
 

@@ -27,7 +27,7 @@ __all__ = [
 ]
 
 #: Storage order of a symmetric tensor's six independent components (1-based
-#: names in the state vector: b11 b22 b33 b12 b13 b23).
+#: names in the state vector: 11 22 33 12 13 23).
 SYM_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
