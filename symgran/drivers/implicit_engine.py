@@ -22,10 +22,11 @@ __all__ = ["run_implicit_step"]
 
 def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None, samples=2000, total=None,
                       substeps=20, t0=0.0, J0=1.0, gamma0=0.0, tol=1e-10, max_iterations=30, step_number=1,
-                      step_name=None):
+                      step_name=None, held_values=None):
     """One step (a ``StrainStep``) from (t0, x0); returns a Trajectory like the CasADi drivers.
     ``step_number``: the step's number in messages; ``step_name``: what they call it instead
-    (a path runner that names the step itself passes "this step")."""
+    (a path runner that names the step itself passes "this step").  ``targets`` and
+    ``held_values`` as for ``run_mixed_path``: targets are functions of (t, v0)."""
     named = step_name or f"step {step_number} ({step.label or 'unnamed'})"
     ts = ca.SX.sym("t")
     L_t = step.L(ts - t0) if step.clock == "local" else step.L(ts)     # local: time since the step started
@@ -34,9 +35,11 @@ def run_implicit_step(model, x0, step, P, held=(), directions=None, targets=None
     n = model.n_x
     x = np.asarray(x0, dtype=float).reshape(n)
     if fd is not None:
-        T0 = fd.weights @ np.asarray(model.numpy.stress(x, P))
+        v0 = fd.weights @ np.asarray(model.numpy.stress(x, P)) if held_values is None else \
+            np.asarray(held_values, dtype=float).reshape(len(fd.names))
         tfns = [(targets or {}).get(h) for h in fd.names]
-        target_fun = ca.Function("target", [ts], [ca.vertcat(*[ca.SX(float(T0[k])) if f is None else f(ts)
+        target_fun = ca.Function("target", [ts], [ca.vertcat(*[ca.SX(0.0) + (float(v0[k]) if f is None else
+                                                                             f(ts, float(v0[k])))
                                                                for k, f in enumerate(tfns)])])
     grid = step_grid(step, total or step.duration, samples, t0)
     state = np.concatenate([x, [J0, gamma0]])

@@ -36,7 +36,7 @@ from .step_ode import exact_key, remember
 from .strain_path import PathError, externals_for, partial_trajectory, step_grid
 from .sundials import said
 
-__all__ = ["run_mixed_path", "solve_rates", "STRESS_INDEX"]
+__all__ = ["mixed_run", "run_mixed_path", "solve_rates", "STRESS_INDEX"]
 
 _BRANCH_NAMES = {1.0: "compaction", -1.0: "dilation", None: "smooth"}
 
@@ -47,27 +47,27 @@ class _Step:
     The DAE is written with placeholders for the model's functions (``compiled_ode.Recorder``),
     then evaluated on the compiled externals (``externals``; its Jacobian assembled from the
     generated blocks, among them d/dx of the stress rate (dT/dx) f) or on the SX graph (None).
-    A constant L and constant targets are parameters (p_full = [P, t_a, delta, L (9), targets]),
-    so that steps of one structure -- the constant rates of Fig. 5, the same path run again with
-    other parameters -- share one ``_Step`` from the Model's ``built_steps``; a branch's DAE and
-    its integrators are built when the run first needs them.
+    A constant L and the held quantities' values at the start v0 are parameters
+    (p_full = [P, t_a, delta, L (9), v0]); each target is a function of (t, v0), so that steps of
+    one structure -- the constant rates of Fig. 5, the same path run again with other parameters --
+    share one ``_Step`` from the Model's ``built_steps``, and the targets' dependence on the start
+    is differentiable (``sensitivity``); a branch's DAE and its integrators are built when the run
+    first needs them.
     """
 
     def __init__(self, model, externals, fd, step, targets, n_params, chunk, alpha, opts):
         n = model.n_x                       # xs: the model's states, J, gamma
         xs, us = ca.SX.sym("x", n + 2), ca.SX.sym("u", len(fd.names))
         ps, ts = ca.SX.sym("p", n_params), ca.SX.sym("t")
-        Lc, tc = ca.SX.sym("L_const", 9), ca.SX.sym("target_const", len(fd.names))
+        Lc, tc = ca.SX.sym("L_const", 9), ca.SX.sym("held_start", len(fd.names))
         rec = Recorder(externals, model.n_x)
         if step.clock != "global":
             raise ValueError(f"step {step.label!r}: held quantities take L on the global clock (L(t)), not "
                              f"clock = {step.clock!r}")
         Lp = ca.vertcat(*[ca.SX(v) if isinstance(v, (int, float)) else v for v in step.L(ts)])
-        target = ca.vertcat(*[tg(ts) for tg in targets])
+        target = ca.vertcat(*[ca.SX(0.0) + tg(ts, tc[k]) for k, tg in enumerate(targets)])
         self.L_values = _constant_values(Lp, 9)
-        self.target_values = _constant_values(target, len(fd.names))
         Lp = Lc if self.L_values is not None else Lp
-        target = tc if self.target_values is not None else target
         E = ca.DM(fd.E.T)
         W = ca.DM(fd.weights)
         Th = ca.mtimes(W, rec.stress_expr(xs[:n], ps))
@@ -141,17 +141,17 @@ class _Step:
 
 
 def _constant_values(e, n):
-    """The values of ``e`` (n entries) when it holds no symbol (a constant L or target), else None."""
+    """The values of ``e`` (n entries) when it holds no symbol (a constant L), else None."""
     return None if ca.symvar(ca.SX(e)) else np.array(ca.evalf(e), dtype=float).reshape(n)
 
 
 class _BoundStep:
-    """A shared ``_Step`` with this step's constant L and targets: the calls the run makes."""
+    """A shared ``_Step`` with this step's constant L and held start values: the calls the run makes."""
 
-    def __init__(self, form: _Step, L_values, target_values):
+    def __init__(self, form: _Step, L_values, held_values):
         self.form = form
         self.Lc = np.zeros(9) if L_values is None else L_values
-        self.tc = np.zeros(form.n_held) if target_values is None else target_values
+        self.tc = np.asarray(held_values, dtype=float)
         self.volumetric, self.chunk = form.volumetric, form.chunk
 
     def p_full(self, P, t_a, delta):
@@ -173,22 +173,21 @@ class _BoundStep:
         return self.form.integrator(sigma, n_out, calc_ic)
 
 
-def _shared_step(model, *args) -> _BoundStep:
+def _shared_step(model, held_values, *args) -> _BoundStep:
     """The step's ``_Step``, from the Model's ``built_steps`` when one of its structure was built."""
     form = _Step(model, *args)
-    return _BoundStep(remember(model, form.key, lambda: form), form.L_values, form.target_values)
+    return _BoundStep(remember(model, form.key, lambda: form), form.L_values, held_values)
 
 
-def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
-                   rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=200,
-                   t0=0.0, J0=1.0, gamma0=0.0, graph="auto", first_step=1, step_names=None):
+def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), **options):
     """Integrate steps whose L is prescribed except for the rates freed by the held quantities.
 
     ``held`` names stress components (``T11`` ... ``T23``) or ``p``; each frees
     its default direction (D_ij, or I/3 for ``p``) unless ``directions`` gives
     one 3x3 direction per held quantity.  ``targets`` maps a held name to a
-    function of time (CasADi-compatible) for a ramped stress; the others are
-    held at their initial values.  Raises :class:`PathError`, with the history
+    function ``(t, v0)`` of time and of its value v0 at the start (CasADi-compatible) for a
+    ramped stress; the others are held at v0.  ``held_values``: the held quantities' v0 (default:
+    their values at x0; a path that runs a step in pieces passes the step's).  Raises :class:`PathError`, with the history
     so far in ``.partial``, when no velocity gradient satisfies the held
     quantities or when IDAS fails.  ``t0``, ``J0`` and ``gamma0`` continue a
     path (start time, det F and ∫L12 dt).  ``rtol`` defaults tighter than for
@@ -203,6 +202,14 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     ``step_names``: what messages call each step instead (a path runner that names the step
     itself passes "this step").
     """
+    return mixed_run(model, x0, steps, held, **options).trajectory()
+
+
+def mixed_run(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, directions=None, targets=None,
+              rtol=1e-12, atol=1e-12, samples=2000, alpha=10.0, max_num_steps=200_000, chunk=200,
+              t0=0.0, J0=1.0, gamma0=0.0, graph="auto", first_step=1, step_names=None, held_values=None):
+    """:func:`run_mixed_path`'s run itself: its trajectory, and how it got there (``_Run.segments``:
+    where each branch began; ``_Run.followed``: whether a step was followed in arc length)."""
     P = model.parameters() if p is None else model.check_parameters(p)
     x0 = model.check_state(x0, P)[0] if np.ndim(x0) == 2 else model.check_state(x0, P)
     fd = FreeDirections.for_held(held, model.stress_names, directions)
@@ -210,8 +217,9 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     unknown = set(targets) - set(fd.names)
     if unknown:
         raise ValueError(f"targets given for {sorted(unknown)}, which are not held ({', '.join(fd.names)})")
-    T0 = fd.weights @ np.asarray(model.numpy.stress(x0, P))
-    target_fns = [targets.get(h, (lambda v: (lambda t: ca.SX(v)))(float(T0[k]))) for k, h in enumerate(fd.names)]
+    v0 = fd.weights @ np.asarray(model.numpy.stress(x0, P)) if held_values is None else \
+        np.asarray(held_values, dtype=float).reshape(len(fd.names))
+    target_fns = [targets.get(h, _hold) for h in fd.names]
     externals = externals_for(model, graph)
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "suppress_algebraic": True,
             "disable_internal_warnings": True,        # SUNDIALS' warnings: in the failure report, not raw
@@ -219,13 +227,19 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), p=None, 
     total = sum(s.duration for s in steps)
     run = _Run(model, P, fd, rtol, atol, first_step, step_names)
     run.record(t0, np.concatenate([x0, [J0, gamma0]]), None, -1)
+    run.form_arguments = (v0, fd, target_fns, len(P), chunk, alpha, opts)
     state, u = run.X[-1][0], None
     t = float(t0)
     for k, step in enumerate(steps):
-        dae = _shared_step(model, externals, fd, step, target_fns, len(P), chunk, alpha, opts)
+        dae = run.bound_step(step, externals)
         grid = step_grid(step, total, samples, t)
         state, u, t = run.step(k, step, dae, grid, state, u, t)
-    return run.trajectory()
+    return run
+
+
+def _hold(t, v0):
+    """The target of a held quantity without one: its value at the start."""
+    return v0
 
 
 _SUNDIALS_TIME = re.compile(r"\b(t|h|t0|tn|tout|tret) = ([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
@@ -250,7 +264,18 @@ class _Run:
         self.rtol, self.atol = rtol, atol
         self.T, self.X, self.L, self.S = [], [], [], []
         self.branch_switches = []
+        self.segments = []          # (step k, branch, t, state, freed rates) where each branch run began
+        self.followed = False       # a step was followed in arc length (fold.follow), not by IDAS alone
         self.captured = CapturedStderr()
+
+    def bound_step(self, step, externals):
+        """``step``'s DAE on ``externals`` (None: the SX graph), with this run's held values."""
+        v0, fd, target_fns, n_p, chunk, alpha, opts = self.form_arguments
+        return _shared_step(self.model, v0, externals, fd, step, target_fns, n_p, chunk, alpha, opts)
+
+    @property
+    def integrator_options(self):
+        return self.form_arguments[-1]
 
     def named(self, k, step):
         """Step k as messages call it: "step N (label)", or the caller's own name for it."""
@@ -305,6 +330,7 @@ class _Run:
         u, sigma = self._decide(k, step, dae, t, x, u, probe)
         if first:       # ... and with the freed rates once they are known
             self.L[0] = np.array(dae.L_fun(t, u)).reshape(1, 9)
+        self.segments.append((k, sigma, float(t), np.array(x), np.array(u)))
         pending = list(grid)
         z = u
         stalled = 0
@@ -323,6 +349,7 @@ class _Run:
                     raise self._idas_failure(k, step, dae, sigma, t, x, z, delta, exc) from exc
                 # an isotropic freed rate: IDAS fails where the margin of the held condition nears zero, so
                 # the step is followed in arc length from the last output, through the near-fold or to a fold
+                self.followed = True
                 out = self._follow(k, step, dae, sigma, t, x, z, pending, exc)
                 del pending[:len(out.t)]
                 t, x, z = out.t_stop, out.x_stop, out.u_stop
@@ -330,6 +357,7 @@ class _Run:
                     self.branch_switches.append((float(t), _BRANCH_NAMES[sigma], _BRANCH_NAMES[-sigma]))
                     z, _ = self._decide(k, step, dae, t, x, z, probe)
                     sigma = -sigma
+                    self.segments.append((k, sigma, float(t), np.array(x), np.array(z)))
                 continue
             singles = max(singles - 1, 0)
             cs = np.array(dae.c_fun(ts.reshape(1, -1), Z.T)).ravel() if sigma is not None else None
@@ -354,6 +382,7 @@ class _Run:
                 # only confirms that freed rates exist at the switch
                 z, _ = self._decide(k, step, dae, t, x, z, probe)
                 sigma = -sigma
+                self.segments.append((k, sigma, float(t), np.array(x), np.array(z)))
                 continue
             self._accept(dae, k, ts, X, Z)
             del pending[:len(ts)]

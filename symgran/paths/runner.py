@@ -112,6 +112,13 @@ def _L_function(step, pieces_L, t_step, t_a, t_b, local):
     return L_of
 
 
+def held_targets(step, t_step):
+    """The held targets of a step that started at t_step, as functions (t, v0) of the time and of the
+    held value v0 at the step's start (the drivers' ``targets``)."""
+    return {h: (lambda tg: (lambda ts, v0: tg.target(v0, ts, t_step, step.duration)))(step.held[h])
+            for h in step.held}
+
+
 def _check_J(step, pieces_L, t_step, t_a, t_b, J_now, label):
     if "J" not in pieces_L:
         return
@@ -193,6 +200,7 @@ class _Run:
         self.number = -1              # the number of the step being run, in the order the steps run
         self.notes = []
         self._sub_steps = {}          # (id(step), a, b) -> (step, StrainStep on the local clock): one per cycle
+        self._held_start = (None, None)   # (step, its held values at its start): for the step's later pieces
         self._prescribed = {}         # (key, Expression) -> its CasADi function of t, for the domain check
         self.nested = _nested(path.steps)
         self._unchecked = []          # (index in self.T, label) of the pieces appended since the last check
@@ -423,10 +431,10 @@ class _Run:
         targets = None
         n = model.n_x
         x = self.state[:n]
-        if names:
-            values0 = fd.weights @ np.asarray(model.numpy.stress(x, P))
-            targets = {h: (lambda tg, v0: (lambda ts: ca.SX(0.0) + tg.target(v0, ts, t_step, step.duration)))(
-                step.held[h], float(values0[k])) for k, h in enumerate(names)}
+        if names:       # the held values at the step's start, also for its later pieces
+            if a == 0 or self._held_start[0] is not step:
+                self._held_start = (step, fd.weights @ np.asarray(model.numpy.stress(x, P)))
+            targets = held_targets(step, t_step)
         kw = dict(p=P, atol=path.atol, samples=n_out, t0=t_a, J0=float(self.state[n]), gamma0=float(self.state[n + 1]))
         if path.rtol is not None:
             kw["rtol"] = path.rtol
@@ -437,10 +445,11 @@ class _Run:
                 traj = run_implicit_step(model, x, sub, P, held=names, directions=fd.E if fd is not None and
                                          step.free else None, targets=targets, samples=n_out,
                                          substeps=path.substeps, t0=t_a, J0=kw["J0"], gamma0=kw["gamma0"],
-                                         step_name=THIS_STEP)
+                                         step_name=THIS_STEP, held_values=self._held_start[1] if names else None)
             else:
                 traj = run_mixed_path(model, x, [sub], held=names, directions=fd.E if step.free else None,
-                                      targets=targets, step_names=[THIS_STEP], **kw)
+                                      targets=targets, step_names=[THIS_STEP], held_values=self._held_start[1],
+                                      **kw)
         except PathError as exc:
             if exc.partial is not None and len(exc.partial.t) > 1:
                 p = exc.partial

@@ -184,7 +184,6 @@ def test_mixed_steps_of_one_structure_share_one_dae_and_rerun_with_other_paramet
     mixed = [v for k, v in model.built_steps.items() if k[0] == "mixed"]
     assert len(mixed) == 2 and len(model.built_steps) == 2
     assert {s.L_values is None for s in mixed} == {True, False}
-    assert all(s.target_values is not None for s in mixed)        # held at their initial values
     built = {id(i) for s in mixed for i in s._built.values()}
     steps = paper._reversal_steps(10.0, 0.75)
     x0 = table5_state(mirror=True)
@@ -267,13 +266,13 @@ def _mixed_step(model, externals, held, step, alpha=10.0):
     from symgran.drivers.mixed import _Step
     from symgran.drivers.rates import FreeDirections
     fd = FreeDirections.for_held(held, model.stress_names)
-    targets = [lambda t, v=v: ca.SX(v) + 10.0 * t for v in range(len(fd.names))]   # ramped, so d/dt counts
+    targets = [lambda t, v0, v=v: v0 + v + 10.0 * t for v in range(len(fd.names))]   # ramped, so d/dt counts
     return _Step(model, externals, fd, step, targets, len(model.parameter_names), 200, alpha, {})
 
 
 def _p_full(form, P, t_a, delta):
     from symgran.drivers.mixed import _BoundStep
-    return _BoundStep(form, form.L_values, form.target_values).p_full(P, t_a, delta)
+    return _BoundStep(form, form.L_values, np.arange(form.n_held, dtype=float)).p_full(P, t_a, delta)
 
 
 def _dae_jacobians(dae):

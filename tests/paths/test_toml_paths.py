@@ -310,3 +310,22 @@ duration = 0.05
     # round-off, and CVODES's error on the integral lets it wobble by about 1e-9 of its value
     # (2e-10 on the SX graph, 3.5e-10 on the compiled one, at rtol 1e-10)
     assert np.min(np.diff(d)) > -1e-8 * d[-1] and d[-1] > 0.1
+
+
+@pytest.mark.parametrize("engine", ["casadi", "implicit"])
+def test_a_held_rate_runs_on_across_a_table_breakpoint(model, engine):
+    """A step split at a breakpoint of its L12 table holds T22 at its rate from the step's start: the
+    later piece takes the step's held value at its start, not its own (which would double the ramp)."""
+    text = """
+[initial]
+state = "table5"
+[[step]]
+duration = 2.0
+L12 = {table = [[0, 0.758618], [1, 0.758618], [2, 0.758618]]}
+T22 = {rate = -5.0}
+"""
+    tr = run_path(parse_path(text), engine=engine, model=model).trajectory
+    assert np.any(tr.t == 1.0)
+    T22 = tr.columns["T22"]
+    tol = 1e-8 if engine == "casadi" else 1e-6
+    np.testing.assert_allclose(T22, T22[0] - 5.0 * tr.t, rtol=0, atol=tol * abs(T22[0]))
