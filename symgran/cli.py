@@ -252,10 +252,10 @@ def _sweep(args) -> int:
 
 def _fit(args) -> int:
     """Constants fitted to measured curves and targets: DIR/fit.json and DIR/fit_NAME.png (docs/fitting.md)."""
-    from .drivers import PathError
     import numpy as np
 
     from .fitting import read_fit, run_fit, write
+    from .fitting.residuals import FitError
     from .runtime.validate import InvalidInputError
     fit, out = _read_with_folder("fit", read_fit, args.fit, args.out)
     if fit is None:
@@ -265,13 +265,15 @@ def _fit(args) -> int:
     except InvalidInputError as exc:
         print(f"symgran fit: error: {exc}", file=sys.stderr)
         return 2
-    except PathError as exc:
-        print(f"symgran fit: {args.fit}: a run of the fit failed: {exc}", file=sys.stderr)
+    except FitError as exc:
+        print(f"symgran fit: {args.fit}: a run of the fit failed {exc}", file=sys.stderr)
         return 1
     for path in write(fit, result, out, plots=not args.no_plots):
         print(f"wrote {path}")
     for name, value, err in zip(result.names, result.parameters, result.std_errors):
-        print(f"  {name} = {value:.6g} +- {err:.2g}" if np.isfinite(err) else f"  {name} = {value:.6g} (not determined)")
+        print(f"  {name} = {value:.6g} +- {err:.2g}" if np.isfinite(err) else
+              f"  {name} = {value:.6g} (not determined)" if np.isinf(err) else
+              f"  {name} = {value:.6g} (no standard error: no more data than constants)")
     for combination in result.undetermined:
         print(f"  the data do not determine {combination}")
     return 0 if result.success else 1

@@ -1,66 +1,143 @@
-"""Forward sensitivities of a strain path: d(trajectory)/d(parameters), from CVODES itself.
+"""Forward sensitivities of a path: d(trajectory)/d(parameters), from CVODES and IDAS themselves.
 
 The building block of fitting constants to data (issue 18): the residuals' Jacobian from the
-integrator's forward sensitivities, not from finite differences.  Each step's integrator is
-CVODES on the generated CasADi SX graph (``StrainSegments(graph="sx")``), whose derivative CasADi
-computes with CVODES' forward sensitivity equations; the steps are chained,
+integrators' forward sensitivities, not from finite differences.  Each step runs on the
+generated CasADi SX graph, whose derivative CasADi computes with the integrator's forward
+sensitivity equations; the steps are chained,
 
     S_{k+1}(t_j) = d x(t_j)/d x_k  S_k  +  d x(t_j)/d P,
 
 with S_0 = 0 (the initial state does not depend on the parameters); CasADi differentiates each
-step along the fitted directions only, its start moved along S_k, so CVODES carries as many
-sensitivities as there are fitted constants.  A column of the trajectory
-(a stress component, p, a model output) is a function c(x, L, P) of the state, the prescribed L
-and the parameters, so dc/dP = (dc/dx) S + dc/dP, both from the generated CasADi graph.
-Strain-rate steps only: held stresses (IDAS) and couplings are not covered yet.
+step along the fitted directions only, its start moved along S_k, so the integrator carries as
+many sensitivities as there are fitted constants.
+
+* A strain-rate step is CVODES on the step's ODE (``step_ode``).
+* A step with held quantities is IDAS on the DAE of ``mixed``.  Its branches (compaction,
+  dilation, at the kink D.I = 0 of the model's rates) are those of a run of ``mixed`` itself:
+  each branch's stretch is integrated again with sensitivities, from where that run switched.
+  The rates are continuous across a switch (both branches' conditions are exact at D.I = 0), so
+  a switch that moves with the parameters adds nothing to first order, and the sensitivities
+  carry through it unchanged.  The held targets depend on the held values v0 at the step's
+  start, whose derivative W (dT/dx S + dT/dP) enters IDAS with the parameters.  The freed rates'
+  derivatives come from IDAS too (the algebraic states' sensitivities), so L's do; at the path's
+  first row they come from the algebraic condition, dz = -g_z^-1 g_p dp (S = 0 there).
+  A step followed in arc length near a fold (``fold.follow``) is refused.
+
+A column of the trajectory (a stress component, p, a model output, an L component) is a
+function c(x, L, P), so dc/dP = (dc/dx) S + (dc/dL) dL/dP + dc/dP, all from the generated
+CasADi graph.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from ..runtime.captured import CapturedStderr
 from ..runtime.model import Model, load_generated_module
-from .strain_path import PathError, StrainSegments, partial_trajectory, step_grid
+from .mixed import mixed_run
+from .strain_path import L_INDEX, PathError, StrainSegments, StrainStep, partial_trajectory, step_grid
 from .sundials import said
 
-__all__ = ["Sensitivities", "strain_path_sensitivities"]
+__all__ = ["HeldStep", "Sensitivities", "path_sensitivities"]
+
+
+@dataclass(frozen=True, eq=False)
+class HeldStep:
+    """A step with held quantities, as ``run_mixed_path`` takes it: ``step`` prescribes L (the freed
+    components 0), ``held`` names the held quantities, ``directions`` their freed directions
+    (None: the defaults), ``targets`` maps a held name to a function (t, v0).  ``new_start``:
+    v0 is taken at this step's start (else carried from the step before: the later pieces of a
+    path's step that is run in pieces)."""
+
+    step: StrainStep
+    held: tuple
+    directions: object = None
+    targets: dict | None = None
+    new_start: bool = True
+
+    @property
+    def duration(self):
+        return self.step.duration
+
+    @property
+    def label(self):
+        return self.step.label
 
 
 class Sensitivities:
     """A trajectory and its derivatives with respect to the parameters ``wrt``.
 
-    ``states[j]``: d(full state at output j)/d(wrt), shape (n_rows, n_x + 2, len(wrt)) (the model's
-    states, J, gamma).  ``column(name)``: d(column)/d(wrt) at every output, (n_rows, len(wrt))."""
+    ``states``: d(full state)/d(wrt) at every output, (n_rows, n_x + 2, len(wrt)) (the model's
+    states, J, gamma); ``L``: d(L)/d(wrt), (n_rows, 9, len(wrt)), zero where L is prescribed.
+    ``column(name)``: d(column)/d(wrt) at every output, (n_rows, len(wrt))."""
 
-    def __init__(self, model, P, trajectory, states, wrt):
-        self.model, self.P, self.trajectory, self.states, self.wrt = model, P, trajectory, states, tuple(wrt)
+    def __init__(self, model, P, trajectory, states, L, wrt):
+        self.model, self.P, self.trajectory, self.states, self.L = model, P, trajectory, states, L
+        self.wrt = tuple(wrt)
         self._columns = None
 
     def column(self, name):
         if self._columns is None:
-            self._columns = _column_derivatives(self.model, self.P, self.trajectory, self.states, self.wrt)
+            self._columns = _column_derivatives(self.model, self.P, self.trajectory, self.states, self.L,
+                                                self.wrt)
         if name not in self._columns:
             raise KeyError(f"no sensitivity of column {name!r}; columns: {', '.join(self._columns)}")
         return self._columns[name]
 
 
-def _step_sensitivity(built, columns):
-    """A Function (x0, p_full, S) -> (xf (n_x, n_out), d vec(xf)/d theta) for a built step: the start
-    x0 + S theta and the parameters p_full + E theta (E selects ``columns`` of p_full) moved along
-    the k fitted directions theta only, so CVODES integrates k sensitivities, not n_x + n_p."""
-    F = built.integrator
-    n_x, n_p, k = F.size1_in("x0"), F.size1_in("p"), len(columns)
-    x0, p, S, theta = ca.MX.sym("x0", n_x), ca.MX.sym("p", n_p), ca.MX.sym("S", n_x, k), ca.MX.sym("theta", k)
-    E = np.zeros((n_p, k))
-    E[columns, np.arange(k)] = 1.0
-    xf = F(x0=x0 + ca.mtimes(S, theta), p=p + ca.mtimes(ca.DM(E), theta))["xf"]
-    J = ca.substitute(ca.jacobian(ca.vec(xf), theta), theta, ca.DM.zeros(k))
-    return ca.Function("sensitivity", [x0, p, S], [ca.substitute(xf, theta, ca.DM.zeros(k)), J])
+def column_names(model):
+    """The columns whose sensitivities ``Sensitivities.column`` gives."""
+    return [*model.stress_names, "p", *model.output_names, *L_INDEX, *model.state_names, "J", "gamma"]
 
 
-def strain_path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=1e-10, atol=1e-12, samples=200,
-                              t0=0.0) -> Sensitivities:
-    """Run the strain-rate ``steps`` from ``x0`` and return the trajectory with d/d(``wrt``) of it."""
+def _directional(F, k):
+    """A Function (x0, z0, p, Sx, Sp) -> (xf, zf, d[vec(xf); vec(zf)]/d theta) for an integrator F: its
+    start x0 + Sx theta and parameters p + Sp theta moved along the k fitted directions theta only,
+    so that the integrator carries k sensitivities, not n_x + n_p.  (z0: the freed rates' guess,
+    for a DAE; the integrator makes them consistent, so they carry no sensitivity.)"""
+    n_x, n_z, n_p = F.size1_in("x0"), F.size1_in("z0"), F.size1_in("p")
+    x0, z0, p = ca.MX.sym("x0", n_x), ca.MX.sym("z0", n_z), ca.MX.sym("p", n_p)
+    Sx, Sp, theta = ca.MX.sym("Sx", n_x, k), ca.MX.sym("Sp", n_p, k), ca.MX.sym("theta", k)
+    args = {"x0": x0 + ca.mtimes(Sx, theta), "p": p + ca.mtimes(Sp, theta)}
+    if n_z:
+        args["z0"] = z0
+    out = F(**args)
+    xf, zf = out["xf"], out["zf"] if n_z else ca.MX(0, out["xf"].size2())
+    J = ca.jacobian(ca.vertcat(ca.vec(xf), ca.vec(zf)), theta)
+    at0 = [ca.substitute(e, theta, ca.DM.zeros(k)) for e in (xf, zf, J)]
+    return ca.Function("directional", [x0, z0, p, Sx, Sp], at0)
+
+
+class _Chain:
+    """The rows computed so far and the state and sensitivities at the last one."""
+
+    def __init__(self, model, P, state, t0, k):
+        self.model, self.P = model, P
+        self.T, self.X, self.L, self.steps = [np.array([t0])], [state[None]], [], [np.array([0])]
+        self.D, self.dL = [np.zeros((1, state.size, k))], [np.zeros((1, 9, k))]   # dL[0]: a held first step's
+        self.state, self.S, self.t = state, np.zeros((state.size, k)), float(t0)
+        self.captured = CapturedStderr()
+
+    def add(self, k, t, X, L, D, dL):
+        self.T.append(t), self.X.append(X), self.L.append(L), self.steps.append(np.full(len(t), k))
+        self.D.append(D), self.dL.append(dL)
+        self.state, self.S, self.t = X[-1], D[-1], float(t[-1])
+
+    def partial(self):
+        return partial_trajectory(self.model, self.P, self.T, self.X, self.L, self.steps)
+
+    def fail(self, k, step, exc):
+        return PathError(f"the sensitivities of step {k + 1} ({step.label or 'unnamed'}) failed after t = "
+                         f"{self.t!r}: {said(exc) if isinstance(exc, RuntimeError) else exc}", self.partial())
+
+
+def path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=None, atol=1e-12, samples=200,
+                       t0=0.0) -> Sensitivities:
+    """Run ``steps`` (``StrainStep`` or ``HeldStep``) from ``x0`` and return the trajectory with
+    d/d(``wrt``) of it.  ``rtol``: None for the drivers' defaults (1e-10 for strain-rate steps,
+    1e-12 with held quantities)."""
     P = model.parameters() if p is None else model.check_parameters(p)
     wrt = tuple(wrt)
     unknown = [w for w in wrt if w not in model.parameter_names]
@@ -68,53 +145,153 @@ def strain_path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=1e-10, 
         raise ValueError(f"wrt names {unknown}, which are not parameters of {model.name!r}: "
                          f"{', '.join(model.parameter_names)}")
     columns = [model.parameter_names.index(w) for w in wrt]
-    run = StrainSegments(model, P, rtol, atol, graph="sx")
+    E = np.zeros((len(P), len(wrt)))
+    E[columns, np.arange(len(wrt))] = 1.0
+    strain = StrainSegments(model, P, 1e-10 if rtol is None else rtol, atol, graph="sx")
     x0 = model.check_state(x0, P)
-    state = run.initial(x0)
-    n_full = state.size
-    S = np.zeros((n_full, len(wrt)))
+    chain = _Chain(model, P, strain.initial(x0), t0, len(wrt))
     total = sum(s.duration for s in steps)
-    T_out, X_out, L_out, Sg_out, D_out = [np.array([t0])], [state[None]], [], [np.array([0])], [S[None]]
-    t_start = t0
+    held_start = None
     for k, step in enumerate(steps):
-        grid = step_grid(step, total, samples, t_start)
-        built = run.build(step, len(grid))
-        if k == 0:
-            L_out.append(run.L_at_start(state, step, t_start, len(grid)))
-        P_full = built.parameters(P, t_start, step.duration)
+        grid = step_grid(step, total, samples, chain.t)
+        if isinstance(step, HeldStep):
+            if step.new_start or held_start is None:
+                held_start = _held_values(model, P, step, chain.state, chain.S, E)
+            _held_piece(model, P, chain, k, step, grid, held_start, E, 1e-12 if rtol is None else rtol, atol)
+        else:
+            _strain_piece(strain, chain, k, step, grid, E)
+    return Sensitivities(model, P, chain.partial(), np.concatenate(chain.D), np.concatenate(chain.dL), wrt)
+
+
+def _strain_piece(strain, chain, k, step, grid, E):
+    """One strain-rate step on CVODES, with its sensitivities."""
+    built = strain.build(step, len(grid))
+    if k == 0:
+        chain.L.append(strain.L_at_start(chain.state, step, chain.t, len(grid)))
+    P_full = built.parameters(strain.P, chain.t, step.duration)
+    Sp = np.zeros((len(P_full), E.shape[1]))
+    Sp[:E.shape[0]] = E
+    try:
+        with chain.captured:
+            xf, _, J = (np.array(v) for v in _directional(built.integrator, E.shape[1])(
+                chain.state - built.offset, [], P_full, chain.S, Sp))
+    except RuntimeError as exc:
+        raise chain.fail(k, step, exc) from exc
+    X = xf.T + built.offset
+    D = J.reshape(len(grid), chain.state.size, E.shape[1])
+    chain.add(k, grid, X, built.L_values_on_grid(X, P_full), D, np.zeros((len(grid), 9, E.shape[1])))
+
+
+def _stress_derivatives(model):
+    """A Function (x, p) -> (T, dT/dx, dT/dp) from the generated CasADi graph."""
+    module = load_generated_module(model.name, "casadi", model.directory)
+    x, p = ca.SX.sym("x", model.n_x), ca.SX.sym("p", len(model.parameter_names))
+    T = module.stress_expr(x, p)
+    return ca.Function("stress", [x, p], [T, ca.jacobian(T, x), ca.jacobian(T, p)])
+
+
+def _held_values(model, P, step, state, S, E):
+    """(v0, dv0/dtheta): the held quantities W T at ``state`` and their sensitivities."""
+    from .rates import FreeDirections
+    fd = FreeDirections.for_held(step.held, model.stress_names, step.directions)
+    T, Tx, Tp = (np.array(v) for v in _stress_derivatives(model)(state[:model.n_x], P))
+    return fd.weights @ T.ravel(), fd.weights @ (Tx @ S[:model.n_x] + Tp @ E)
+
+
+def _held_piece(model, P, chain, k, step, grid, held_start, E, rtol, atol):
+    """One step with held quantities: the branches of a ``mixed`` run, each again on IDAS with its
+    sensitivities."""
+    n = model.n_x
+    v0, dv0 = held_start
+    x = chain.state
+    try:
+        run = mixed_run(model, x[:n], [step.step], held=step.held, p=P, directions=step.directions,
+                        targets=step.targets, rtol=rtol, atol=atol, samples=len(grid), t0=chain.t, J0=x[n],
+                        gamma0=x[n + 1], held_values=v0, step_names=[f"step {k + 1} ({step.label or 'unnamed'})"])
+    except PathError as exc:
+        raise PathError(str(exc), chain.partial()) from exc
+    if run.followed:
+        raise chain.fail(k, step, "it was followed in arc length near a fold of the held condition, whose "
+                                  "sensitivities are not derived")
+    bound = run.bound_step(step.step, None)             # the same DAE on the SX graph
+    fd = run.fd
+    n_p = len(bound.p_full(P, 0.0, 1.0))
+    Sp = np.zeros((n_p, E.shape[1]))
+    Sp[:E.shape[0]] = E
+    Sp[n_p - len(v0):] = dv0
+    starts = [s[2] for s in run.segments] + [float(grid[-1])]
+    for i, (_, sigma, t_a, _, z_run) in enumerate(run.segments):
+        t_b = starts[i + 1]
+        delta = t_b - t_a
+        if delta <= 0:
+            continue
+        inside = grid[(grid > t_a) & (grid <= t_b)]          # the segments partition the outputs
+        times = inside if len(inside) and inside[-1] == t_b else np.append(inside, t_b)
+        p_full = bound.p_full(P, t_a, delta)
+        if not chain.L:                                 # the path's first row: L and dL from its freed rates
+            chain.L.append(np.array(bound.L_fun(t_a, z_run)).reshape(1, 9))
+            dz = _rate_sensitivity(bound.form.dae(sigma), chain.state, z_run, p_full, Sp)
+            chain.dL[0] = _freed_L(fd, dz[None])
+        integ = ca.integrator("sensitivity", "idas", bound.form.dae(sigma), 0.0, (times - t_a) / delta,
+                              run.integrator_options)
         try:
-            xf, J = (np.array(v) for v in _step_sensitivity(built, columns)(state - built.offset, P_full, S))
+            with chain.captured:           # CasADi writes a failed call's inputs to stderr: not raw
+                xf, zf, J = (np.array(v) for v in _directional(integ, E.shape[1])(chain.state, z_run, p_full,
+                                                                                  chain.S, Sp))
         except RuntimeError as exc:
-            raise PathError(f"the sensitivities of step {k + 1} ({step.label or 'unnamed'}) failed after t = "
-                            f"{float(t_start)!r}: {said(exc)}",
-                            partial_trajectory(model, P, T_out, X_out, L_out, Sg_out)) from exc
-        X = xf.T + built.offset
-        D = J.reshape(len(grid), n_full, len(wrt))                           # (n_out, n_full, n_wrt)
-        T_out.append(grid), X_out.append(X), Sg_out.append(np.full(len(grid), k)), D_out.append(D)
-        L_out.append(built.L_values_on_grid(X, P_full))
-        state, S, t_start = X[-1], D[-1], grid[-1]
-    traj = partial_trajectory(model, P, T_out, X_out, L_out, Sg_out)
-    return Sensitivities(model, P, traj, np.concatenate(D_out), wrt)
+            raise chain.fail(k, step, exc) from exc
+        m, n_full, n_z = len(times), chain.state.size, len(z_run)
+        X = xf.T
+        D = J[:m * n_full].reshape(m, n_full, E.shape[1])
+        dZ = J[m * n_full:].reshape(m, n_z, E.shape[1])
+        L = np.array(bound.L_fun(times.reshape(1, -1), zf)).T.reshape(-1, 9)
+        dL = _freed_L(fd, dZ)
+        keep = len(inside)
+        if keep:
+            chain.add(k, inside, X[:keep], L[:keep], D[:keep], dL[:keep])
+        # a branch switch between outputs: the next branch starts from the state there
+        chain.state, chain.S, chain.t = X[-1], D[-1], float(t_b)
 
 
-def _column_derivatives(model, P, traj, states, wrt):
-    """d(column)/d(wrt) for the states, J, gamma, the stress, p and the model's outputs."""
+def _freed_L(fd, dZ):
+    """dL/dtheta (m, 9, k) from the freed rates' dZ (m, n_z, k): L = L_prescribed + E^T u."""
+    return np.einsum("iu,muk->mik", fd.E.T, dZ)
+
+
+def _rate_sensitivity(dae, x, z, p, Sp):
+    """d(freed rates)/d theta at the path's start, where the algebraic condition g(x, z, p) = 0 holds
+    and the state does not depend on theta: -g_z^-1 g_p Sp (not finite where g's derivatives are not)."""
+    g = ca.Function("g", [dae["x"], dae["z"], dae["p"], dae["t"]],
+                    [ca.jacobian(dae["alg"], dae["z"]), ca.jacobian(dae["alg"], dae["p"])])
+    gz, gp = (np.array(v) for v in g(x, z, p, 0.0))
+    used = np.any(Sp != 0.0, axis=1)                  # the parameters theta moves
+    if not (np.all(np.isfinite(gz)) and np.all(np.isfinite(gp[:, used]))):
+        return np.full((len(z), Sp.shape[1]), np.nan)
+    return -np.linalg.solve(gz, gp[:, used] @ Sp[used])
+
+
+def _column_derivatives(model, P, traj, states, dL, wrt):
+    """d(column)/d(wrt) for the states, J, gamma, L, the stress, p and the model's outputs."""
     module = load_generated_module(model.name, "casadi", model.directory)
     n, rows = model.n_x, len(traj.t)
     x, L, p = ca.SX.sym("x", n), ca.SX.sym("L", 9), ca.SX.sym("p", len(model.parameter_names))
     T = module.stress_expr(x, p)
     names = [*model.stress_names, "p", *model.output_names]
     c = ca.vertcat(*ca.vertsplit(T), -(T[0] + T[1] + T[2]) / 3, *ca.vertsplit(module.outputs_expr(x, L, p)))
-    fn = ca.Function("columns", [x, L, p], [ca.vec(ca.jacobian(c, x)), ca.vec(ca.jacobian(c, p))]).map(rows)
-    jac_x, jac_p = fn(traj.x[:, :n].T, traj.L.T, np.tile(P[:, None], (1, rows)))
+    fn = ca.Function("columns", [x, L, p], [ca.vec(ca.jacobian(c, v)) for v in (x, L, p)]).map(rows)
+    jac_x, jac_L, jac_p = fn(traj.x[:, :n].T, traj.L.T, np.tile(P[:, None], (1, rows)))
 
     def blocks(jac, width):
         """A mapped vec(Jacobian) (n_columns * width, rows) as (rows, n_columns, width)."""
         return np.array(jac).T.reshape(rows, width, len(names)).transpose(0, 2, 1)
-    dx, dp = blocks(jac_x, n), blocks(jac_p, len(P))
     index = [model.parameter_names.index(w) for w in wrt]
-    d = dx @ states[:, :n, :] + dp[:, :, index]                            # (rows, n_columns, n_wrt)
+    # dL is not finite where the model's derivatives are not (its first row, on a state where the
+    # generated graph's derivatives are 0/0): only the columns that depend on L take that on
+    by_L = np.where(blocks(jac_L, 9)[..., None] == 0.0, 0.0, blocks(jac_L, 9)[..., None] * dL[:, None]).sum(axis=2)
+    d = blocks(jac_x, n) @ states[:, :n, :] + by_L + blocks(jac_p, len(P))[:, :, index]
     out = {name: d[:, i, :] for i, name in enumerate(names)}
+    for name, k in L_INDEX.items():
+        out[name] = dL[:, k, :]
     for i, name in enumerate(model.state_names):
         out[name] = states[:, i, :]
     out["J"], out["gamma"] = states[:, n, :], states[:, n + 1, :]

@@ -4,7 +4,11 @@ For a measured curve, the model's column is interpolated (linearly) to the data'
 output grid at least four times as dense as the data, and so are its sensitivities: the Jacobian
 is the derivative of exactly what is compared.  Normalised ("initial") columns compare c/c(0),
 with d(c/c0) = dc/c0 - c dc0/c0^2.  A target reduces a column (min, max, first, last) and
-compares it with its value; its derivative is the column's at the output picked.
+compares it with its value; its derivative is the column's at the output picked.  A "time"
+target is the first time t* after the start, minimum or maximum at which the column reaches its
+level, interpolated linearly between the outputs k, k+1 that bracket it:
+t* = t_k + h (level - c_k) / (c_{k+1} - c_k), so
+dt* = h [(level - c_{k+1}) dc_k - (level - c_k) dc_{k+1}] / (c_{k+1} - c_k)^2.
 """
 from __future__ import annotations
 
@@ -12,17 +16,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..drivers.sensitivity import strain_path_sensitivities
+from ..drivers.sensitivity import column_names, path_sensitivities
+from ..drivers.strain_path import PathError
 from ..paths import read_path
 from ..paths.runner import initial_state
-from ..paths.strain_steps import strain_steps
+from ..paths.sensitivity_steps import sensitivity_steps
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .spec import Fit, FitSpecError
 
-__all__ = ["Problem"]
+__all__ = ["FitError", "Problem"]
 
 _PICK = {"min": np.argmin, "max": np.argmax, "first": lambda v: 0, "last": lambda v: len(v) - 1}
+
+
+class FitError(RuntimeError):
+    """A fit that cannot go on at the constants it reached (a target the path no longer reaches)."""
 
 
 @dataclass
@@ -48,7 +57,7 @@ class Problem:
         for ds in fit.datasets:
             path = read_path(ds.path_file)
             model = self.models.setdefault(path.model, Model(path.model))
-            steps = strain_steps(path)
+            steps = sensitivity_steps(path)
             P = model.parameters(path.parameters)
             for name, lo, hi in zip(self.names, fit.lower, fit.upper):
                 if name not in model.parameter_names:
@@ -60,7 +69,7 @@ class Problem:
                     except InvalidInputError as exc:
                         raise FitSpecError(f"{fit.source}: fit.parameters.{name}: the bound {float(bound)!r}: "
                                            f"{exc}") from exc
-            columns = set(_columns(model))
+            columns = set(column_names(model))
             for c in [*(c.column for c in ds.curves), *(t.column for t in ds.targets)]:
                 if c not in columns:
                     raise FitSpecError(f"{fit.source}: data {ds.name!r}: column {c!r} has no sensitivity; columns: "
@@ -79,35 +88,78 @@ class Problem:
         return np.clip(theta, self.fit.lower, self.fit.upper)
 
     def evaluate(self, theta):
-        """(r, J, trajectories by data set name) at theta."""
+        """(r, J, trajectories by data set name) at theta; a run that fails there raises FitError,
+        naming the constants."""
         theta = np.asarray(theta, dtype=float)
         if self._last is not None and np.array_equal(self._last[0], theta):
             return self._last[1]
         self.evaluations += 1
+        try:
+            out = self._evaluate(theta)
+        except (PathError, FitError) as exc:
+            at = ", ".join(f"{n} = {float(v)!r}" for n, v in zip(self.names, theta))
+            raise FitError(f"at {at} (evaluation {self.evaluations}): {exc}") from exc
+        self._last = (theta.copy(), out)
+        return out
+
+    def _evaluate(self, theta):
         rs, Js, trajs = [], [], {}
         for prep in self.prepared:
             model = self.models[prep.path.model]
             P = model.parameters({**prep.path.parameters, **dict(zip(self.names, theta))})
-            sens = strain_path_sensitivities(model, prep.x0, prep.steps, self.names, p=P, samples=prep.samples,
-                                             rtol=prep.path.rtol or 1e-10, atol=prep.path.atol)
+            sens = path_sensitivities(model, prep.x0, prep.steps, self.names, p=P, samples=prep.samples,
+                                      rtol=prep.path.rtol, atol=prep.path.atol)
             traj = sens.trajectory
             trajs[prep.name] = traj
             for curve in prep.curves:
-                r, J = _curve(curve, traj.t, traj.column(curve.column), sens.column(curve.column))
+                r, J = _curve(curve, traj.t, traj.column(curve.column), _finite(sens, curve.column, prep.name))
                 rs.append(r)
                 Js.append(J)
             for target in prep.targets:
-                values = traj.column(target.column)
-                k = int(_PICK[target.reduce](values))
-                rs.append(np.array([target.weight * (values[k] - target.value)]))
-                Js.append(target.weight * sens.column(target.column)[k][None, :])
-        out = (np.concatenate(rs), np.concatenate(Js), trajs)
-        self._last = (theta.copy(), out)
-        return out
+                value, dvalue = _target(target, traj.t, traj.column(target.column),
+                                        _finite(sens, target.column, prep.name), prep.name)
+                rs.append(np.array([target.weight * (value - target.value)]))
+                Js.append(target.weight * dvalue[None, :])
+        return np.concatenate(rs), np.concatenate(Js), trajs
 
 
-def _columns(model):
-    return [*model.stress_names, "p", *model.output_names, *model.state_names, "J", "gamma"]
+def _finite(sens, column, data):
+    """The column's sensitivities, refused where they are not finite (the model's derivatives are not)."""
+    d = sens.column(column)
+    bad = np.flatnonzero(~np.all(np.isfinite(d), axis=1))
+    if len(bad):
+        raise FitError(f"data {data!r}: the sensitivity of column {column!r} is not finite at t = "
+                       f"{float(sens.trajectory.t[bad[0]])!r} s (the model's derivatives are not finite in the state "
+                       f"there: {sens.trajectory.x[bad[0]].tolist()})")
+    return d
+
+
+def _normalised(values, dvalues):
+    """c / c0 and its derivative dc/c0 - c dc0/c0^2."""
+    c0, dc0 = values[0], dvalues[0]
+    return values / c0, dvalues / c0 - np.outer(values, dc0) / c0 ** 2
+
+
+def _target(target, t, values, dvalues, data):
+    """A target's value on the trajectory and its derivative."""
+    if target.normalise:
+        values, dvalues = _normalised(values, dvalues)
+    if target.reduce != "time":
+        k = int(_PICK[target.reduce](values))
+        return values[k], dvalues[k]
+    start = 0 if target.after == "start" else int(_PICK[target.after](values))
+    gap = values - target.level
+    hits = np.flatnonzero((gap[start:-1] * gap[start + 1:] <= 0) & (gap[start + 1:] != gap[start:-1]))
+    if not len(hits):
+        what = f"{target.column}/{target.column}(0)" if target.normalise else target.column
+        raise FitError(f"data {data!r}: target {target.name!r}: {what} does not reach {target.level!r} after its "
+                       f"{target.after} (t = {float(t[start])!r} s; its range from there "
+                       f"{float(np.min(values[start:]))!r} ... {float(np.max(values[start:]))!r})")
+    k = start + int(hits[0])
+    h, c0, c1 = t[k + 1] - t[k], values[k], values[k + 1]
+    level = target.level
+    return (t[k] + h * (level - c0) / (c1 - c0),
+            h * ((level - c1) * dvalues[k] - (level - c0) * dvalues[k + 1]) / (c1 - c0) ** 2)
 
 
 def _curve(curve, t, values, dvalues):

@@ -26,7 +26,7 @@ UNDETERMINED = 1e-8        # singular values below this fraction of the largest
 class FitResult:
     names: tuple
     parameters: np.ndarray
-    std_errors: np.ndarray      # inf along undetermined directions
+    std_errors: np.ndarray      # inf along undetermined directions; nan with no more data than constants
     correlation: np.ndarray     # nan where a standard error is not finite
     singular_values: np.ndarray
     undetermined: list          # the combinations the data cannot determine, as text

@@ -10,6 +10,10 @@ normalise = {p = "initial"}       # optional: compare p/p(0), data and model eac
 [[data]]
 path = "shear.toml"
 targets = {T12 = {reduce = "max", value = 0.28}}      # optional weight (default 1/|value|)
+[[data]]
+path = "shear.toml"
+name = "recovery"                 # a target named apart from its column, normalised by its first value,
+targets = {back = {column = "p", reduce = "time", level = 0.9, after = "min", value = 2.5, normalise = "initial"}}
 [fit]
 parameters = {G = [1e3, 1e5], tau = [0.01, 10.0]}   # bounds
 start = {tau = 1.0}                 # optional; default: the model's value (or the path's)
@@ -34,7 +38,9 @@ __all__ = ["Curve", "DataSet", "Fit", "FitSpecError", "Target", "parse_fit", "re
 TOP_KEYS = {"data", "fit"}
 DATA_KEYS = {"path", "csv", "columns", "weights", "normalise", "targets", "name"}
 FIT_KEYS = {"parameters", "start"}
-TARGET_REDUCTIONS = ("min", "max", "first", "last")
+TARGET_REDUCTIONS = ("min", "max", "first", "last", "time")
+TARGET_KEYS = {"reduce", "value", "weight", "column", "normalise", "level", "after"}
+TIME_AFTER = ("start", "min", "max")
 
 
 class FitSpecError(InvalidInputError):
@@ -54,10 +60,17 @@ class Curve:
 
 @dataclass(frozen=True)
 class Target:
+    """A scalar target: ``reduce`` of a column (min, max, first, last), or the first time at which it
+    reaches ``level`` after its start, minimum or maximum (``after``), compared with ``value``."""
+
+    name: str
     column: str
     reduce: str
     value: float
     weight: float
+    normalise: bool = False
+    level: float | None = None
+    after: str = "start"
 
 
 @dataclass
@@ -152,15 +165,29 @@ def _targets(spec, where):
     if not isinstance(spec, dict) or not spec:
         raise FitSpecError(f"{where('targets')}: targets = {{column = {{reduce = \"max\", value = ...}}}}")
     out = []
-    for column, t in spec.items():
-        what = f"{where('targets')}: targets.{column}"
-        if not isinstance(t, dict) or not {"reduce", "value"} <= set(t) or set(t) - {"reduce", "value", "weight"}:
-            raise FitSpecError(f"{what}: give {{reduce = \"...\", value = ...}} (and optionally weight); got {t!r}")
+    for name, t in spec.items():
+        what = f"{where('targets')}: targets.{name}"
+        if not isinstance(t, dict) or not {"reduce", "value"} <= set(t) or set(t) - TARGET_KEYS:
+            raise FitSpecError(f"{what}: give {{reduce = \"...\", value = ...}} (and optionally "
+                               f"{', '.join(sorted(TARGET_KEYS - {'reduce', 'value'}))}); got {t!r}")
         if t["reduce"] not in TARGET_REDUCTIONS:
             raise FitSpecError(f"{what}: reduce = {t['reduce']!r}; allowed: {', '.join(TARGET_REDUCTIONS)}")
+        column = t.get("column", name)
+        if not isinstance(column, str):
+            raise FitSpecError(f"{what}: column = \"...\" names the column; got {column!r}")
+        if t.get("normalise", None) not in (None, "initial"):
+            raise FitSpecError(f"{what}: normalise = {t['normalise']!r}; allowed: \"initial\"")
+        timed = t["reduce"] == "time"
+        if timed != ("level" in t):
+            raise FitSpecError(f"{what}: " + ("reduce = \"time\" needs level = ... (the value reached)" if timed
+                                              else "level goes with reduce = \"time\""))
+        if "after" in t and (not timed or t["after"] not in TIME_AFTER):
+            raise FitSpecError(f"{what}: after = {t['after']!r} goes with reduce = \"time\" and is one of "
+                               f"{', '.join(TIME_AFTER)}")
         value = _number(t["value"], f"{what}: value")
         weight = _number(t["weight"], f"{what}: weight") if "weight" in t else 1.0 / (abs(value) if value else 1.0)
-        out.append(Target(column, t["reduce"], value, weight))
+        out.append(Target(name, column, t["reduce"], value, weight, t.get("normalise") == "initial",
+                          _number(t["level"], f"{what}: level") if timed else None, t.get("after", "start")))
     return out
 
 

@@ -109,8 +109,12 @@ def test_a_scalar_target_is_met(folder):
     assert result.cost < 1e-16
 
 
-def test_the_residual_jacobian_is_the_derivative_of_the_residuals(folder):
-    """J from the sensitivities against central differences of r, to 1e-6 of its norm."""
+@pytest.mark.parametrize("kind", ["strain", "held"])
+def test_the_residual_jacobian_is_the_derivative_of_the_residuals(folder, kind):
+    """J from the sensitivities against central differences of r, to 1e-6 of its norm (2e-5 with T22
+    held: the freed rate is as accurate as IDAS makes it, off its error test)."""
+    if kind == "held":
+        (folder / "shear.toml").write_text(HELD)
     _measure(folder, TRUE)
     fit = read_fit(_fit_file(folder, "a2 = [1.0, 200.0], G_s = [1e3, 1e5]", "a2 = 60.0, G_s = 1e4"))
     problem = Problem(fit)
@@ -123,7 +127,8 @@ def test_the_residual_jacobian_is_the_derivative_of_the_residuals(folder):
             down[j] -= rel * theta[j]
             return (problem.evaluate(up)[0] - problem.evaluate(down)[0]) / (2 * rel * theta[j])
         fd = (4 * central(1e-3) - central(2e-3)) / 3                  # Richardson: O(h^4)
-        assert np.max(np.abs(J[:, j] - fd)) <= 1e-6 * np.linalg.norm(fd), np.max(np.abs(J[:, j] - fd))
+        tol = 1e-6 if kind == "strain" else 2e-5
+        assert np.max(np.abs(J[:, j] - fd)) <= tol * np.linalg.norm(fd), np.max(np.abs(J[:, j] - fd))
 
 
 HELD = PATH.replace('L12 = 0.758618\n', 'L12 = 0.758618\nT22 = "hold"\n', 1)
@@ -132,7 +137,13 @@ BAD = {
     "missing column": (None, r"column 'T11' is not in the csv"),
     "start outside": (None, r"fit.start.a2 = 500.0 is outside its bounds"),
     "bound outside the model's range": (None, r"fit.parameters.G_s: the bound -1.0: parameter G_s = -1.0 is outside"),
-    "held path": (None, r"held stresses cannot be differentiated yet"),
+    "until step": (None, r"shear.toml:15: step 2 \(faster\): a step with `until` cannot be differentiated yet"),
+    "time without level": ("targets = {T12 = {reduce = \"time\", value = 0.1}}",
+                           r"targets.T12: reduce = \"time\" needs level"),
+    "level without time": ("targets = {T12 = {reduce = \"max\", value = 0.1, level = 2.0}}",
+                           r"targets.T12: level goes with reduce = \"time\""),
+    "bad after": ("targets = {T12 = {reduce = \"time\", value = 0.1, level = 2.0, after = \"end\"}}",
+                  r"after = 'end' goes with reduce = \"time\" and is one of start, min, max"),
     "not a parameter": (None, r"fit.parameters.a9: not a parameter of model 'granular'"),
 }
 
@@ -150,11 +161,61 @@ def test_bad_fits_exit_2_naming_the_key(folder, capsys, case):
         fit = _fit_file(folder, "a2 = [1.0, 200.0]", "a2 = 500.0")
     elif case == "bound outside the model's range":
         fit = _fit_file(folder, "G_s = [-1.0, 1e5]", "G_s = 1e4")
-    elif case == "held path":
-        (folder / "shear.toml").write_text(HELD)
+    elif case == "until step":
+        (folder / "shear.toml").write_text(PATH.replace("L12 = 1.517236\n", "L12 = 1.517236\nuntil = {T12 = 1e9}\n"))
         fit = _fit_file(folder, "a2 = [1.0, 200.0]", "a2 = 40.0")
+    elif text is not None and text.startswith("targets"):
+        fit = _fit_file(folder, "a2 = [1.0, 200.0]", "a2 = 40.0", data=text)
     else:
         fit = _fit_file(folder, "a9 = [1.0, 200.0]", "a9 = 40.0")
     assert main(["fit", str(fit), "--out", str(folder / "out")]) == 2
     err = capsys.readouterr().err
     assert re.search(message, err) and "Traceback" not in err, err
+
+
+def test_a_held_path_gives_back_its_constants(folder):
+    """The same synthetic test with T22 held (IDAS and its sensitivities): within two standard errors."""
+    (folder / "shear.toml").write_text(HELD)
+    _measure(folder, TRUE)
+    result = run_fit(read_fit(_fit_file(folder, "a2 = [1.0, 200.0], G_s = [1e3, 1e5]", "a2 = 40.0, G_s = 8e3")))
+    assert result.success and result.undetermined == []
+    for name, value, err in zip(result.names, result.parameters, result.std_errors):
+        assert 0 < err < 0.1 * TRUE[name] and abs(value - TRUE[name]) < 2 * err, (name, value, err)
+
+
+def _time_target(level, value, after="start", column="T12"):
+    return (f'targets = {{rise = {{column = "{column}", reduce = "time", level = {level!r}, after = "{after}", '
+            f'value = {value!r}, normalise = "initial"}}}}' if column == "p" else
+            f'targets = {{rise = {{column = "{column}", reduce = "time", level = {level!r}, after = "{after}", '
+            f'value = {value!r}}}}}')
+
+
+def test_a_time_target_is_met_and_has_the_derivative_of_its_interpolation(folder):
+    """The time at which T12 first reaches 0.3 Pa, made at G_s = 1.3e4 and fitted from 1e4: met to 1e-8;
+    its derivative (that of the linear interpolation between the outputs around it) against central
+    differences."""
+    path = read_path(folder / "shear.toml")
+    path.parameters = {"G_s": 1.3e4}
+    traj = run_path(path).trajectory
+    T12 = traj.column("T12")
+    level = 0.5 * float(T12[-1])
+    k = int(np.flatnonzero(T12 >= level)[0])
+    t_star = float(traj.t[k - 1] + (traj.t[k] - traj.t[k - 1]) * (level - T12[k - 1]) / (T12[k] - T12[k - 1]))
+    fit = read_fit(_fit_file(folder, "G_s = [1e3, 1e5]", "G_s = 1e4", data=_time_target(level, t_star)))
+    problem = Problem(fit)
+    theta = np.array([1.1e4])
+    r, J, _ = problem.evaluate(theta)
+    h = 1e-4 * theta[0]
+    fd = (problem.evaluate(theta + h)[0] - problem.evaluate(theta - h)[0]) / (2 * h)
+    assert abs(J[0, 0] - fd[0]) <= 1e-5 * abs(fd[0]) and abs(fd[0]) > 0
+    result = run_fit(fit)
+    assert result.success and abs(result.parameters[0] - 1.3e4) < 1e-6 * 1.3e4
+    assert result.cost < 1e-16
+
+
+def test_a_level_the_path_does_not_reach_fails_in_words(folder, capsys):
+    fit = _fit_file(folder, "G_s = [1e3, 1e5]", "G_s = 1e4", data=_time_target(1e9, 0.1))
+    assert main(["fit", str(fit), "--out", str(folder / "out"), "--no-plots"]) == 1
+    err = capsys.readouterr().err
+    assert "a run of the fit failed at G_s = 10000.0 (evaluation 1): data 'shear': target 'rise': T12 does not " \
+           "reach 1000000000.0 after its start" in err and "Traceback" not in err, err
