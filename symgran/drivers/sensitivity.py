@@ -37,6 +37,7 @@ import numpy as np
 from ..runtime.captured import CapturedStderr
 from ..runtime.model import Model, load_generated_module
 from .mixed import mixed_run
+from .step_ode import remember
 from .strain_path import L_INDEX, PathError, StrainSegments, StrainStep, partial_trajectory, step_grid
 from .sundials import said
 
@@ -76,20 +77,26 @@ class Sensitivities:
     def __init__(self, model, P, trajectory, states, L, wrt):
         self.model, self.P, self.trajectory, self.states, self.L = model, P, trajectory, states, L
         self.wrt = tuple(wrt)
-        self._columns = None
+        self._columns = {}
 
     def column(self, name):
-        if self._columns is None:
-            self._columns = _column_derivatives(self.model, self.P, self.trajectory, self.states, self.L,
-                                                self.wrt)
         if name not in self._columns:
-            raise KeyError(f"no sensitivity of column {name!r}; columns: {', '.join(self._columns)}")
+            d = _column_derivative(self.model, self.P, self.trajectory, self.states, self.L, self.wrt, name)
+            if d is None:
+                raise KeyError(f"no sensitivity of column {name!r}; columns: {', '.join(column_names(self.model))}")
+            self._columns[name] = d
         return self._columns[name]
 
 
 def column_names(model):
     """The columns whose sensitivities ``Sensitivities.column`` gives."""
     return [*model.stress_names, "p", *model.output_names, *L_INDEX, *model.state_names, "J", "gamma"]
+
+
+def _directional_of(model, F, k):
+    """``_directional(F, k)``, built once per integrator and kept with the model's built steps (the
+    entry holds F, so its id names it while the entry lives)."""
+    return remember(model, ("directional", id(F), k), lambda: (F, _directional(F, k)))[1]
 
 
 def _directional(F, k):
@@ -173,7 +180,7 @@ def _strain_piece(strain, chain, k, step, grid, E):
     Sp[:E.shape[0]] = E
     try:
         with chain.captured:
-            xf, _, J = (np.array(v) for v in _directional(built.integrator, E.shape[1])(
+            xf, _, J = (np.array(v) for v in _directional_of(strain.model, built.integrator, E.shape[1])(
                 chain.state - built.offset, [], P_full, chain.S, Sp))
     except RuntimeError as exc:
         raise chain.fail(k, step, exc) from exc
@@ -270,29 +277,33 @@ def _rate_sensitivity(dae, x, z, p, Sp):
     return -np.linalg.solve(gz, gp[:, used] @ Sp[used])
 
 
-def _column_derivatives(model, P, traj, states, dL, wrt):
-    """d(column)/d(wrt) for the states, J, gamma, L, the stress, p and the model's outputs."""
-    module = load_generated_module(model.name, "casadi", model.directory)
+def _column_derivative(model, P, traj, states, dL, wrt, name):
+    """d(column)/d(wrt) of one column: a state, J, gamma or an L component directly; the stress, p or
+    a model output c(x, L, P) through its Jacobians from the generated graph."""
     n, rows = model.n_x, len(traj.t)
+    if name in model.state_names:
+        return states[:, model.state_names.index(name), :]
+    if name in ("J", "gamma"):
+        return states[:, n + ("J", "gamma").index(name), :]
+    if name in L_INDEX:
+        return dL[:, L_INDEX[name], :]
+    names = [*model.stress_names, "p", *model.output_names]
+    if name not in names:
+        return None
+    module = load_generated_module(model.name, "casadi", model.directory)
     x, L, p = ca.SX.sym("x", n), ca.SX.sym("L", 9), ca.SX.sym("p", len(model.parameter_names))
     T = module.stress_expr(x, p)
-    names = [*model.stress_names, "p", *model.output_names]
-    c = ca.vertcat(*ca.vertsplit(T), -(T[0] + T[1] + T[2]) / 3, *ca.vertsplit(module.outputs_expr(x, L, p)))
-    fn = ca.Function("columns", [x, L, p], [ca.vec(ca.jacobian(c, v)) for v in (x, L, p)]).map(rows)
-    jac_x, jac_L, jac_p = fn(traj.x[:, :n].T, traj.L.T, np.tile(P[:, None], (1, rows)))
-
-    def blocks(jac, width):
-        """A mapped vec(Jacobian) (n_columns * width, rows) as (rows, n_columns, width)."""
-        return np.array(jac).T.reshape(rows, width, len(names)).transpose(0, 2, 1)
+    if name in model.stress_names:
+        c = T[model.stress_names.index(name)]
+    elif name == "p":
+        c = -(T[0] + T[1] + T[2]) / 3
+    else:
+        c = module.outputs_expr(x, L, p)[model.output_names.index(name)]
     index = [model.parameter_names.index(w) for w in wrt]
+    fn = ca.Function("column", [x, L, p], [ca.jacobian(c, x), ca.jacobian(c, L), ca.jacobian(c, p)[:, index]])
+    jac_x, jac_L, jac_p = (np.array(v).reshape(rows, -1) for v in fn.map(rows)(
+        traj.x[:, :n].T, traj.L.T, np.tile(P[:, None], (1, rows))))
     # dL is not finite where the model's derivatives are not (its first row, on a state where the
-    # generated graph's derivatives are 0/0): only the columns that depend on L take that on
-    by_L = np.where(blocks(jac_L, 9)[..., None] == 0.0, 0.0, blocks(jac_L, 9)[..., None] * dL[:, None]).sum(axis=2)
-    d = blocks(jac_x, n) @ states[:, :n, :] + by_L + blocks(jac_p, len(P))[:, :, index]
-    out = {name: d[:, i, :] for i, name in enumerate(names)}
-    for name, k in L_INDEX.items():
-        out[name] = dL[:, k, :]
-    for i, name in enumerate(model.state_names):
-        out[name] = states[:, i, :]
-    out["J"], out["gamma"] = states[:, n, :], states[:, n + 1, :]
-    return out
+    # generated graph's derivatives are 0/0): only a column that depends on L takes that on
+    by_L = np.where(jac_L[..., None] == 0.0, 0.0, jac_L[..., None] * dL).sum(axis=1)
+    return np.einsum("ri,rik->rk", jac_x, states[:, :n, :]) + by_L + jac_p
