@@ -143,6 +143,7 @@ class ExpressionDomainError(PathError):
 
 CHECK_ROWS = 512            # rows appended between the vectorised checks of the states' invariants
 THIS_STEP = "this step"     # what a driver's message calls the step the runner's prefix has named
+SUB_STEPS_KEPT = 16         # sub-steps kept per path step (a repeat's global-clock step makes one per cycle)
 
 
 def _output_grid(t_a, width, n_out):
@@ -199,7 +200,6 @@ class _Run:
         self.cycles = ()              # the cycle numbers of the repeats being run, outermost first
         self.number = -1              # the number of the step being run, in the order the steps run
         self.notes = []
-        self._sub_steps = {}          # (id(step), a, b) -> (step, StrainStep on the local clock): one per cycle
         self._held_start = (None, None)   # (step, its held values at its start): for the step's later pieces
         self._prescribed = {}         # (key, Expression) -> its CasADi function of t, for the domain check
         self.nested = _nested(path.steps)
@@ -406,15 +406,17 @@ class _Run:
         grid = _output_grid(t_a, b - a, n_out)
         if not names and self.engine != "implicit":
             local = _local(pieces_L)
-            key = (id(step), a, b)
-            known = self._sub_steps.get(key) if local else None
-            if known is not None and known[0] is step:
-                sub = known[1]
-            else:
+            # the sub-step's StrainStep, kept on the path's step: a repeat's next cycle, or the same path
+            # run again with other constants (a sweep's points), finds its integrator without writing its
+            # ODE again (StrainStep.built); keyed by what the ODE is made of, so a changed step is new
+            key = (a, b, "local" if local else t_step, step.duration, step.label or label, repr(pieces_L))
+            sub = step.sub_steps.get(key)
+            if sub is None:
                 sub = StrainStep(b - a, _L_function(step, pieces_L, t_step, t_a, t_step + b, local),
                                  step.label or label, clock="local" if local else "global")
-                if local:
-                    self._sub_steps[key] = (step, sub)
+                if len(step.sub_steps) >= SUB_STEPS_KEPT:       # a global-clock step in a repeat: one per cycle
+                    del step.sub_steps[next(iter(step.sub_steps))]
+                step.sub_steps[key] = sub
             if not self.L:
                 self._L_start = self.strain.L_at_start(self.state, sub, t_a, n_out)
             X, L, exc = self.strain.advance_keeping(self.state, sub, t_a, n_out)

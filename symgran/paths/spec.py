@@ -204,6 +204,8 @@ class Step:
     until: dict = field(default_factory=dict)      # column -> value reached, or "steady" -> tolerance [1/s]
     label: str = ""
     samples: int | None = None                     # output points in this step (None: its share of the path's)
+    # the runner's StrainStep of each sub-step, kept for the step's next run (``runner._piece``)
+    sub_steps: dict = field(default_factory=dict, compare=False, repr=False)
 
     def validate(self, where, block=None, columns=None):
         """``where(key)`` returns the prefix naming the step (and the key's line in a TOML file);

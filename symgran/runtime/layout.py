@@ -86,11 +86,12 @@ class StateLayout:
         if self.tensor:
             B = sym_matrix(xs[:, self.tensor_slice])
             with np.errstate(all="ignore"):
-                lam_min = np.linalg.eigvalsh(B)[:, 0]
-                det = np.linalg.det(B)
+                det = _det3(B)
+                # Sylvester's criterion: positive definite iff the leading principal minors are > 0
+                definite = (B[:, 0, 0] > 0) & (B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] ** 2 > 0) & (det > 0)
             name = self.tensor["name"]
-            checks.append((lam_min <= 0, lambda k: f"{name} must be symmetric positive definite; smallest "
-                                                   f"eigenvalue {float(lam_min[k])!r}"))
+            checks.append((~definite, lambda k: f"{name} must be symmetric positive definite; smallest "
+                                                f"eigenvalue {float(np.linalg.eigvalsh(B[k])[0])!r}"))
             checks.append((np.abs(det - 1) > det_tol,
                            lambda k: f"|det {name} - 1| must be <= {det_tol!r}; got {float(abs(det[k] - 1))!r}"))
         for bad, text in checks:
@@ -103,7 +104,7 @@ class StateLayout:
         X = np.atleast_2d(X)
         if not self.tensor:
             return np.zeros(len(X))
-        return np.linalg.det(self.tensor_matrices(X)) - 1
+        return _det3(self.tensor_matrices(X)) - 1
 
     # -- sampling (symgran verify) ------------------------------------------------------
     def sample(self, rng, n, p, smooth=False):
@@ -201,3 +202,10 @@ def _interval_text(g, lo, hi, v):
     right = ")" if hi is None or g["upper_open"] else "]"
     return lambda k: (f"{g['name']} must be in {left}{'-inf' if lo is None else bound(g['lower'], lo, k)}, "
                       f"{'inf' if hi is None else bound(g['upper'], hi, k)}{right}; got {float(v[k])!r}")
+
+
+def _det3(B):
+    """det of (..., 3, 3) matrices, written out (a tenth of ``np.linalg.det``'s time on a path's rows)."""
+    return (B[..., 0, 0] * (B[..., 1, 1] * B[..., 2, 2] - B[..., 1, 2] * B[..., 2, 1])
+            - B[..., 0, 1] * (B[..., 1, 0] * B[..., 2, 2] - B[..., 1, 2] * B[..., 2, 0])
+            + B[..., 0, 2] * (B[..., 1, 0] * B[..., 2, 1] - B[..., 1, 1] * B[..., 2, 0]))

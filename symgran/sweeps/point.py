@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 
-__all__ = ["Task", "Result", "evaluate"]
+__all__ = ["Task", "Result", "evaluate", "evaluate_all"]
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,14 @@ class Result:
 
 
 @lru_cache(maxsize=8)
+def _parsed(text, source):
+    """The path of a text, parsed once per worker process: its steps keep their built integrators
+    (``Step.sub_steps``), so the sweep's next point does not write them again."""
+    from ..paths import parse_path
+    return parse_path(text, source)
+
+
+@lru_cache(maxsize=8)
 def _model(name):
     """The model by name, loaded once per worker process (loading costs more than a short path)."""
     from ..runtime.model import Model
@@ -43,11 +51,11 @@ def _model(name):
 def evaluate(task: Task) -> Result:
     """Run the task's path with its constants; the reported values, or the failure's message."""
     from ..drivers import PathError
-    from ..paths import parse_path, run_path
+    from ..paths import run_path
     from ..paths.progress import Progress
     from ..runtime.validate import InvalidInputError
     try:
-        path = parse_path(task.path_text, task.path_source)
+        path = _parsed(task.path_text, task.path_source)
         path = dataclasses.replace(path, parameters={**path.parameters, **dict(task.constants)})
         # no bar per run: the sweep shows its own, per point
         result = run_path(path, engine=task.engine, model=_model(path.model), progress=Progress(1.0, enabled=False))
@@ -57,3 +65,8 @@ def evaluate(task: Task) -> Result:
                       " ".join(str(exc).split()))
     return Result(task.index, task.constants, values, "ok")
 
+
+
+def evaluate_all(tasks) -> list:
+    """``evaluate`` of each task, in order: one Dask task for a chunk of points."""
+    return [evaluate(task) for task in tasks]

@@ -7,15 +7,22 @@ interrupted.  Any other value is a scheduler's address (``tcp://host:8786``): it
 tasks.  Dask is the field's standard for this (a task graph, worker processes, a scheduler a
 cluster can run); it is an optional dependency, ``pip install 'symgran[sweep]'``.
 Results come back in the order they finish; the journal sorts them.
+
+On Dask the points go in chunks, ``CHUNKS_PER_WORKER`` per worker: a task costs the scheduler about
+1.6 ms, which on a 2-core machine is a tenth of a Fig. 4 path and runs on the cores the workers
+need (bench/vs_jax.py measures the sweep).  A chunk's results come back together; an interrupted
+sweep loses at most the chunks in flight, which ``--resume`` runs again.
 """
 from __future__ import annotations
 
 import logging
 import os
 
-from .point import evaluate
+from .point import evaluate, evaluate_all
 
 __all__ = ["DaskMissing", "check", "run_tasks"]
+
+CHUNKS_PER_WORKER = 16
 
 
 class DaskMissing(RuntimeError):
@@ -54,9 +61,12 @@ def run_tasks(tasks, scheduler="local", workers=None):
     else:
         cluster, client = None, distributed.Client(scheduler)
     try:
-        futures = client.map(evaluate, tasks, pure=False)
+        n_workers = max(1, sum(client.nthreads().values()))
+        size = max(1, -(-len(tasks) // (n_workers * CHUNKS_PER_WORKER)))
+        chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
+        futures = client.map(evaluate_all, chunks, pure=False)
         for future in distributed.as_completed(futures):
-            yield future.result()
+            yield from future.result()
     finally:          # a sweep interrupted (SIGINT) stops its cluster and leaves no worker behind
         client.close()
         if cluster is not None:

@@ -329,3 +329,29 @@ T22 = {rate = -5.0}
     T22 = tr.columns["T22"]
     tol = 1e-8 if engine == "casadi" else 1e-6
     np.testing.assert_allclose(T22, T22[0] - 5.0 * tr.t, rtol=0, atol=tol * abs(T22[0]))
+
+
+def test_a_path_run_again_reuses_its_sub_steps_and_a_changed_step_is_new(model):
+    """The runner keeps each sub-step's integrator on the path's step (a sweep runs one parsed path at
+    many constants); the same run again gives the same bytes, and a step changed in place is run as
+    changed, as a freshly parsed path is."""
+    text = """
+[initial]
+state = "table5"
+[[step]]
+duration = 0.5
+L12 = {ramp = [0.0, 0.758618]}
+[[step]]
+duration = 0.5
+L12 = 0.758618
+"""
+    path = parse_path(text)
+    first = run_path(path, model=model).trajectory
+    assert all(step.sub_steps for step in path.steps)
+    again = run_path(path, model=model).trajectory
+    assert np.array_equal(first.x, again.x)
+    path.steps[1].L["L12"] = path.steps[0].L["L12"]          # now a ramp too
+    changed = run_path(path, model=model).trajectory
+    fresh = run_path(parse_path(text.replace("L12 = 0.758618\n", "L12 = {ramp = [0.0, 0.758618]}\n")),
+                     model=model).trajectory
+    assert np.array_equal(changed.x, fresh.x) and not np.array_equal(changed.x, first.x)

@@ -57,3 +57,20 @@ def test_reference_sampling_and_initial_tables_follow_the_metadata(granular):
                            ({"state": "table5", "phi_s": 0.5}, "not both \\(phi_s\\)")):
         with pytest.raises(ValueError, match=message):
             L.initial_state(table)
+
+
+def test_definiteness_and_det_agree_with_numpy_on_random_tensors(granular):
+    """The check's Sylvester criterion and written-out det against numpy's eigvalsh and det, on random
+    symmetric tensors of which about half are indefinite (det is not 1 there, so only definiteness
+    and det_defect are compared)."""
+    L = granular.layout
+    rng = np.random.default_rng(3)
+    X = np.tile(L.named_states["table5"], (4000, 1))
+    X[:, 1:7] = rng.normal(size=(4000, 6)) + np.array([1.5, 1.5, 1.5, 0, 0, 0])
+    from symgran.runtime.tensors import sym_matrix
+    B = sym_matrix(X[:, 1:7])
+    definite = np.linalg.eigvalsh(B)[:, 0] > 0
+    assert 0.2 < definite.mean() < 0.8
+    why = L.problems(X, granular.parameters())
+    assert np.array_equal(np.char.find(why.astype(str), "positive definite") >= 0, ~definite)
+    np.testing.assert_allclose(L.det_defect(X), np.linalg.det(B) - 1, rtol=0, atol=1e-12)
