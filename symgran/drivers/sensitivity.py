@@ -11,7 +11,8 @@ with S_0 = 0 (the initial state does not depend on the parameters); CasADi diffe
 step along the fitted directions only, its start moved along S_k, so the integrator carries as
 many sensitivities as there are fitted constants.
 
-* A strain-rate step is CVODES on the step's ODE (``step_ode``).
+* A strain-rate step is CVODES on the step's ODE (``step_ode``), with a coupling's states (the
+  block of (82)) among its states; an L the coupling sets from them has dL = L_x S.
 * A step with held quantities is IDAS on the DAE of ``mixed``.  Its branches (compaction,
   dilation, at the kink D.I = 0 of the model's rates) are those of a run of ``mixed`` itself:
   each branch's stretch is integrated again with sensitivities, from where that run switched.
@@ -74,23 +75,26 @@ class Sensitivities:
     states, J, gamma); ``L``: d(L)/d(wrt), (n_rows, 9, len(wrt)), zero where L is prescribed.
     ``column(name)``: d(column)/d(wrt) at every output, (n_rows, len(wrt))."""
 
-    def __init__(self, model, P, trajectory, states, L, wrt):
+    def __init__(self, model, P, trajectory, states, L, wrt, extra_names=()):
         self.model, self.P, self.trajectory, self.states, self.L = model, P, trajectory, states, L
-        self.wrt = tuple(wrt)
+        self.wrt, self.extra_names = tuple(wrt), tuple(extra_names)
         self._columns = {}
 
     def column(self, name):
         if name not in self._columns:
-            d = _column_derivative(self.model, self.P, self.trajectory, self.states, self.L, self.wrt, name)
+            d = _column_derivative(self.model, self.P, self.trajectory, self.states, self.L, self.wrt, name,
+                                   self.extra_names)
             if d is None:
-                raise KeyError(f"no sensitivity of column {name!r}; columns: {', '.join(column_names(self.model))}")
+                raise KeyError(f"no sensitivity of column {name!r}; columns: "
+                               f"{', '.join(column_names(self.model, self.extra_names))}")
             self._columns[name] = d
         return self._columns[name]
 
 
-def column_names(model):
-    """The columns whose sensitivities ``Sensitivities.column`` gives."""
-    return [*model.stress_names, "p", *model.output_names, *L_INDEX, *model.state_names, "J", "gamma"]
+def column_names(model, extra_names=()):
+    """The columns whose sensitivities ``Sensitivities.column`` gives (``extra_names``: a coupling's)."""
+    return [*model.stress_names, "p", *model.output_names, *L_INDEX, *model.state_names, "J", "gamma",
+            *extra_names]
 
 
 def _directional_of(model, F, k):
@@ -120,8 +124,8 @@ def _directional(F, k):
 class _Chain:
     """The rows computed so far and the state and sensitivities at the last one."""
 
-    def __init__(self, model, P, state, t0, k):
-        self.model, self.P = model, P
+    def __init__(self, model, P, state, t0, k, extra_names=()):
+        self.model, self.P, self.extra_names = model, P, extra_names
         self.T, self.X, self.L, self.steps = [np.array([t0])], [state[None]], [], [np.array([0])]
         self.D, self.dL = [np.zeros((1, state.size, k))], [np.zeros((1, 9, k))]   # dL[0]: a held first step's
         self.state, self.S, self.t = state, np.zeros((state.size, k)), float(t0)
@@ -133,7 +137,7 @@ class _Chain:
         self.state, self.S, self.t = X[-1], D[-1], float(t[-1])
 
     def partial(self):
-        return partial_trajectory(self.model, self.P, self.T, self.X, self.L, self.steps)
+        return partial_trajectory(self.model, self.P, self.T, self.X, self.L, self.steps, self.extra_names)
 
     def fail(self, k, step, exc):
         return PathError(f"the sensitivities of step {k + 1} ({step.label or 'unnamed'}) failed after t = "
@@ -141,10 +145,10 @@ class _Chain:
 
 
 def path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=None, atol=1e-12, samples=200,
-                       t0=0.0) -> Sensitivities:
+                       t0=0.0, coupling=None) -> Sensitivities:
     """Run ``steps`` (``StrainStep`` or ``HeldStep``) from ``x0`` and return the trajectory with
     d/d(``wrt``) of it.  ``rtol``: None for the drivers' defaults (1e-10 for strain-rate steps,
-    1e-12 with held quantities)."""
+    1e-12 with held quantities).  ``coupling``: as for ``run_strain_path`` (strain-rate steps only)."""
     P = model.parameters() if p is None else model.check_parameters(p)
     wrt = tuple(wrt)
     unknown = [w for w in wrt if w not in model.parameter_names]
@@ -154,9 +158,11 @@ def path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=None, atol=1e-
     columns = [model.parameter_names.index(w) for w in wrt]
     E = np.zeros((len(P), len(wrt)))
     E[columns, np.arange(len(wrt))] = 1.0
-    strain = StrainSegments(model, P, 1e-10 if rtol is None else rtol, atol, graph="sx")
+    if coupling is not None and any(isinstance(s, HeldStep) for s in steps):
+        raise ValueError("a coupling runs with strain-rate steps only, not with held quantities")
+    strain = StrainSegments(model, P, 1e-10 if rtol is None else rtol, atol, coupling=coupling, graph="sx")
     x0 = model.check_state(x0, P)
-    chain = _Chain(model, P, strain.initial(x0), t0, len(wrt))
+    chain = _Chain(model, P, strain.initial(x0), t0, len(wrt), strain.extra_names)
     total = sum(s.duration for s in steps)
     held_start = None
     for k, step in enumerate(steps):
@@ -167,7 +173,8 @@ def path_sensitivities(model: Model, x0, steps, wrt, p=None, rtol=None, atol=1e-
             _held_piece(model, P, chain, k, step, grid, held_start, E, 1e-12 if rtol is None else rtol, atol)
         else:
             _strain_piece(strain, chain, k, step, grid, E)
-    return Sensitivities(model, P, chain.partial(), np.concatenate(chain.D), np.concatenate(chain.dL), wrt)
+    return Sensitivities(model, P, chain.partial(), np.concatenate(chain.D), np.concatenate(chain.dL), wrt,
+                         strain.extra_names)
 
 
 def _strain_piece(strain, chain, k, step, grid, E):
@@ -186,7 +193,24 @@ def _strain_piece(strain, chain, k, step, grid, E):
         raise chain.fail(k, step, exc) from exc
     X = xf.T + built.offset
     D = J.reshape(len(grid), chain.state.size, E.shape[1])
-    chain.add(k, grid, X, built.L_values_on_grid(X, P_full), D, np.zeros((len(grid), 9, E.shape[1])))
+    dL = np.zeros((len(grid), 9, E.shape[1])) if strain.coupling is None else \
+        _coupled_L_sensitivity(strain.model, built, grid, chain.t, step.duration, X, P_full, D, Sp)
+    if k == 0 and strain.coupling is not None:        # the first row's L, set by the coupling's start
+        chain.dL[0] = _coupled_L_sensitivity(strain.model, built, np.array([chain.t]), chain.t, step.duration,
+                                             chain.state[None], P_full, chain.S[None], Sp)
+    chain.add(k, grid, X, built.L_values_on_grid(X, P_full), D, dL)
+
+
+def _coupled_L_sensitivity(model, built, times, t_start, duration, X, P_full, D, Sp):
+    """dL/dtheta = L_x S + L_p dp at the rows (times, X) of a step whose L a coupling sets from its states."""
+    tau, x, p = ca.SX.sym("tau"), ca.SX.sym("x", X.shape[1]), ca.SX.sym("p", len(P_full))
+    L = built.L(tau, x, p)
+    fn = remember(model, ("coupled L", id(built.L)),
+                  lambda: (built.L, ca.Function("dL", [tau, x, p], [ca.jacobian(L, x), ca.jacobian(L, p)])))[1]
+    taus = (np.asarray(times) - t_start) / duration
+    Lx, Lp = (np.array(v).T.reshape(len(taus), -1, 9).transpose(0, 2, 1) for v in
+              fn.map(len(taus))(taus.reshape(1, -1), X.T, np.tile(P_full[:, None], (1, len(taus)))))
+    return np.einsum("rix,rxk->rik", Lx, D) + np.einsum("rip,pk->rik", Lp, Sp)
 
 
 def _stress_derivatives(model):
@@ -277,12 +301,14 @@ def _rate_sensitivity(dae, x, z, p, Sp):
     return -np.linalg.solve(gz, gp[:, used] @ Sp[used])
 
 
-def _column_derivative(model, P, traj, states, dL, wrt, name):
-    """d(column)/d(wrt) of one column: a state, J, gamma or an L component directly; the stress, p or
-    a model output c(x, L, P) through its Jacobians from the generated graph."""
+def _column_derivative(model, P, traj, states, dL, wrt, name, extra_names=()):
+    """d(column)/d(wrt) of one column: a state, J, gamma, a coupling's state or an L component directly;
+    the stress, p or a model output c(x, L, P) through its Jacobians from the generated graph."""
     n, rows = model.n_x, len(traj.t)
     if name in model.state_names:
         return states[:, model.state_names.index(name), :]
+    if name in extra_names:
+        return states[:, n + 2 + extra_names.index(name), :]
     if name in ("J", "gamma"):
         return states[:, n + ("J", "gamma").index(name), :]
     if name in L_INDEX:

@@ -20,7 +20,7 @@ from ..drivers.sensitivity import column_names, path_sensitivities
 from ..drivers.strain_path import PathError
 from ..paths import read_path
 from ..paths.runner import initial_state
-from ..paths.sensitivity_steps import sensitivity_steps
+from ..paths.sensitivity_steps import path_coupling, sensitivity_steps
 from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .spec import Fit, FitSpecError
@@ -43,6 +43,7 @@ class _Prepared:
     samples: int
     curves: list
     targets: list
+    coupling: object = None
 
 
 class Problem:
@@ -69,14 +70,15 @@ class Problem:
                     except InvalidInputError as exc:
                         raise FitSpecError(f"{fit.source}: fit.parameters.{name}: the bound {float(bound)!r}: "
                                            f"{exc}") from exc
-            columns = set(column_names(model))
+            coupling = path_coupling(path)
+            columns = set(column_names(model, () if coupling is None else coupling.names))
             for c in [*(c.column for c in ds.curves), *(t.column for t in ds.targets)]:
                 if c not in columns:
                     raise FitSpecError(f"{fit.source}: data {ds.name!r}: column {c!r} has no sensitivity; columns: "
                                        f"{', '.join(sorted(columns))}")
             x0 = initial_state(model, P, path.initial, path.source)
             samples = max(path.samples, *(4 * len(c.t) for c in ds.curves), 2)
-            self.prepared.append(_Prepared(ds.name, path, steps, x0, samples, ds.curves, ds.targets))
+            self.prepared.append(_Prepared(ds.name, path, steps, x0, samples, ds.curves, ds.targets, coupling))
         self._last = None
 
     def start(self):
@@ -108,7 +110,7 @@ class Problem:
             model = self.models[prep.path.model]
             P = model.parameters({**prep.path.parameters, **dict(zip(self.names, theta))})
             sens = path_sensitivities(model, prep.x0, prep.steps, self.names, p=P, samples=prep.samples,
-                                      rtol=prep.path.rtol, atol=prep.path.atol)
+                                      rtol=prep.path.rtol, atol=prep.path.atol, coupling=prep.coupling)
             traj = sens.trajectory
             trajs[prep.name] = traj
             for curve in prep.curves:

@@ -112,6 +112,12 @@ def _L_function(step, pieces_L, t_step, t_a, t_b, local):
     return L_of
 
 
+def path_coupling(path):
+    """The coupling of the path's [block] (the sliding block of (82)-(84)), or None."""
+    block = path.block
+    return None if block is None else sliding_block(block.H, block.rho_b, block.udot0, block.u0)
+
+
 def held_targets(step, t_step):
     """The held targets of a step that started at t_step, as functions (t, v0) of the time and of the
     held value v0 at the step's start (the drivers' ``targets``)."""
@@ -186,8 +192,7 @@ class _Run:
     def __init__(self, path, model, P, engine, x0, bar):
         self.path, self.model, self.P, self.engine, self.bar = path, model, P, engine, bar
         self.total = sum(s.duration for s in path.steps)
-        block = path.block
-        self.coupling = None if block is None else sliding_block(block.H, block.rho_b, block.udot0, block.u0)
+        self.coupling = path_coupling(path)
         kw = {"atol": path.atol, "coupling": self.coupling}
         if path.rtol is not None:
             kw["rtol"] = path.rtol

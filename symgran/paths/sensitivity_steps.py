@@ -3,23 +3,21 @@
 For fitting constants to data: the same L(t) as ``run_path`` gives each step (split at table
 breakpoints), on the global clock; a step with held quantities becomes a ``HeldStep`` whose
 targets are those of ``run_path`` (each a function of time and of the held value at the step's
-start).  `until` conditions and the block coupling are refused, naming the step: their
-sensitivities are not derived yet.
+start).  `until` conditions are refused, naming the step: their sensitivities are not derived
+yet.  A path's [block] is the coupling that ``path_coupling`` gives.
 """
 from __future__ import annotations
 
 from ..drivers import StrainStep
 from ..drivers.sensitivity import HeldStep
-from .runner import _L_function, held_targets
+from .runner import _L_function, held_targets, path_coupling
 from .spec import Path, PathSpecError, Repeat
 
-__all__ = ["sensitivity_steps"]
+__all__ = ["path_coupling", "sensitivity_steps"]
 
 
 def sensitivity_steps(path: Path) -> list:
     """The path's steps as ``StrainStep`` and ``HeldStep`` objects, in order, with repeats written out."""
-    if path.block is not None:
-        raise PathSpecError(f"{path.at(None, 'block')}: a path with a [block] coupling cannot be differentiated yet")
     out = []
     t = 0.0
 

@@ -185,3 +185,51 @@ def test_held_checks_fail_on_a_broken_derivation(model, P, monkeypatch, broken):
     grad = np.concatenate([_held_central(model, P, path, name, c) for c in HELD_COLUMNS])
     ours = np.concatenate([broken_sens.column(c)[:, 0] for c in HELD_COLUMNS])
     assert np.linalg.norm(ours - grad) > 1e-3 * np.linalg.norm(grad), np.linalg.norm(ours - grad) / np.linalg.norm(grad)
+
+
+# --- the block of (82): a coupling whose states set L12 --------------------------------------------
+BLOCK_WRT = ("G_s", "a2")
+BLOCK_COLUMNS = ("u", "udot", "T12", "L12", "phi_s")
+
+
+def _block():
+    from symgran.drivers.coupling import sliding_block
+    return sliding_block(0.05, 0.8, G0 * 0.05)
+
+
+def _block_run(model, p=None, wrt=()):
+    return path_sensitivities(model, _start(), [StrainStep(0.05, constant(np.zeros(9)), "block")], wrt, p=p,
+                              coupling=_block(), **TIGHT)
+
+
+def _block_central(model, P, name, column):
+    """Richardson central differences; a2 moves u' by only 1e-4 of itself, so its step is 4% (with
+    smaller steps the runs' noise dominates): it resolves the gradient to 2e-6 of its norm."""
+    i = model.parameter_names.index(name)
+
+    def diff(h):
+        up, down = P.copy(), P.copy()
+        up[i] += h
+        down[i] -= h
+        return (_block_run(model, up).trajectory.column(column) - _block_run(model, down).trajectory.column(column)) \
+            / (2 * h)
+    h = BLOCK_STEP[name] * P[i]
+    return (4 * diff(h / 2) - diff(h)) / 3
+
+
+BLOCK_STEP = {"G_s": 2e-3, "a2": 4e-2}
+BLOCK_TOLERANCE = {"G_s": 1e-6, "a2": 2e-6}
+
+
+@pytest.mark.parametrize("broken", [False, True], ids=["derived", "without L's sensitivity"])
+def test_block_sensitivities_agree_with_central_differences(model, P, monkeypatch, broken):
+    """The block's u and u' are states of CVODES, and L12 = u'/H is set from them: its sensitivity
+    L_x S enters the columns that depend on L; dropped, the comparison fails."""
+    if broken:
+        monkeypatch.setattr(sensitivity, "_coupled_L_sensitivity", lambda *a: np.zeros((len(a[2]), 9, a[7].shape[2])))
+    sens = _block_run(model, wrt=BLOCK_WRT)
+    for j, name in enumerate(BLOCK_WRT):
+        grad = np.concatenate([_block_central(model, P, name, c) for c in BLOCK_COLUMNS])
+        ours = np.concatenate([sens.column(c)[:, j] for c in BLOCK_COLUMNS])
+        error = np.max(np.abs(ours - grad)) / np.linalg.norm(grad)
+        assert (error > 1e-3) if broken else (error <= BLOCK_TOLERANCE[name]), (name, error)

@@ -131,6 +131,21 @@ def test_the_residual_jacobian_is_the_derivative_of_the_residuals(folder, kind):
         assert np.max(np.abs(J[:, j] - fd)) <= tol * np.linalg.norm(fd), np.max(np.abs(J[:, j] - fd))
 
 
+BLOCK = """samples = 100
+rtol = 1e-10
+atol = 1e-12
+[parameters]
+kappa_c = 0.002
+[initial]
+state = "table5"
+[block]
+H = 0.05
+rho_b = 0.8
+udot0 = 0.0379309
+[[step]]
+label = "block"
+duration = 0.1
+"""
 HELD = PATH.replace('L12 = 0.758618\n', 'L12 = 0.758618\nT22 = "hold"\n', 1)
 BAD = {
     "unknown key": ("[[data]]\npath = \"shear.toml\"\nspeed = 1\n", r"data 1: speed: unknown key"),
@@ -219,3 +234,22 @@ def test_a_level_the_path_does_not_reach_fails_in_words(folder, capsys):
     err = capsys.readouterr().err
     assert "a run of the fit failed at G_s = 10000.0 (evaluation 1): data 'shear': target 'rise': T12 does not " \
            "reach 1000000000.0 after its start" in err and "Traceback" not in err, err
+
+
+def test_the_block_path_gives_back_its_stiffness(folder):
+    """Fig. 6's block for 0.1 s: the block's displacement u at G_s = 1.3e4, with 1% noise, fitted for G_s
+    from 1e4 (the block's states and L12 = u'/H carry their sensitivities): within two standard errors."""
+    (folder / "shear.toml").write_text(BLOCK)
+    path = read_path(folder / "shear.toml")
+    path.parameters = {**path.parameters, "G_s": 1.3e4}
+    traj = run_path(path).trajectory
+    rng = np.random.default_rng(2)
+    u = traj.column("u")[1::4]
+    sigma = 0.01 * np.max(np.abs(u))
+    rows = ["t,u,sigma_u"] + [f"{float(t)!r},{float(v + sigma * rng.standard_normal())!r},{float(sigma)!r}"
+                              for t, v in zip(traj.t[1::4], u)]
+    (folder / "measured.csv").write_text("\n".join(rows) + "\n")
+    result = run_fit(read_fit(_fit_file(folder, "G_s = [1e3, 1e5]", "G_s = 1e4", data='csv = "measured.csv"\n'
+                                                                                      'columns = ["u"]')))
+    assert result.success
+    assert 0 < result.std_errors[0] < 0.05 * 1.3e4 and abs(result.parameters[0] - 1.3e4) < 2 * result.std_errors[0]
