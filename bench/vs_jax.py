@@ -256,7 +256,8 @@ def targets(result):
     sw, gr = result["sweep"], result["gradient"]
     return [
         ("sweep of Fig. 4 paths: symgran ≥ 10× JAX's throughput",
-         f"{sw['symgran_paths_per_s']:.1f} against {sw['jax_paths_per_s']:.1f} paths/s = {sw['throughput_ratio']:.1f}×",
+         f"{sw['symgran_paths_per_s']:.1f} against {sw['jax_paths_per_s']:.1f} paths/s = "
+         f"{sw['throughput_ratio']:.1f}×",
          sw["throughput_ratio"] >= 10),
         ("… at equal accuracy (min p/p₀ within 10⁻⁶)",
          f"rtol {sw['symgran_rtol']:g}: {sw['symgran_error']:.1e}; JAX rtol {sw['jax_rtol']:g}: {sw['jax_error']:.1e}",

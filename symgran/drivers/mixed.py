@@ -186,8 +186,9 @@ def run_mixed_path(model: Model, x0, steps, held=("T11", "T22", "T33"), **option
     its default direction (D_ij, or I/3 for ``p``) unless ``directions`` gives
     one 3x3 direction per held quantity.  ``targets`` maps a held name to a
     function ``(t, v0)`` of time and of its value v0 at the start (CasADi-compatible) for a
-    ramped stress; the others are held at v0.  ``held_values``: the held quantities' v0 (default:
-    their values at x0; a path that runs a step in pieces passes the step's).  Raises :class:`PathError`, with the history
+    ramped stress; the others are held at v0.  ``held_values``: the held quantities' v0
+    (default: their values at x0; a path that runs a step in pieces passes the step's).
+    Raises :class:`PathError`, with the history
     so far in ``.partial``, when no velocity gradient satisfies the held
     quantities or when IDAS fails.  ``t0``, ``J0`` and ``gamma0`` continue a
     path (start time, det F and ∫L12 dt).  ``rtol`` defaults tighter than for

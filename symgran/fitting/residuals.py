@@ -145,6 +145,9 @@ def _normalised(values, dvalues):
 def _target(target, t, values, dvalues, data):
     """A target's value on the trajectory and its derivative."""
     if target.normalise:
+        if values[0] == 0:
+            raise FitError(f"data {data!r}: target {target.name!r}: {target.column} is 0 at the path's start, so it "
+                           f"cannot be normalised by its first value")
         values, dvalues = _normalised(values, dvalues)
     if target.reduce != "time":
         k = int(_PICK[target.reduce](values))

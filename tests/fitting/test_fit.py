@@ -253,3 +253,12 @@ def test_the_block_path_gives_back_its_stiffness(folder):
                                                                                       'columns = ["u"]')))
     assert result.success
     assert 0 < result.std_errors[0] < 0.05 * 1.3e4 and abs(result.parameters[0] - 1.3e4) < 2 * result.std_errors[0]
+
+
+def test_a_target_normalised_by_a_zero_start_fails_in_words(folder, capsys):
+    """T12 starts at 0 on this path (an isotropic start): T12/T12(0) is not defined."""
+    fit = _fit_file(folder, "G_s = [1e3, 1e5]", "G_s = 1e4",
+                    data='targets = {T12 = {reduce = "max", value = 2.0, normalise = "initial"}}')
+    assert main(["fit", str(fit), "--out", str(folder / "out"), "--no-plots"]) == 1
+    err = capsys.readouterr().err
+    assert "target 'T12': T12 is 0 at the path's start, so it cannot be normalised" in err and "Traceback" not in err
