@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import io
 import json
 import os
 import platform
@@ -40,6 +41,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 from symgran.drivers.sensitivity import path_sensitivities  # noqa: E402
+from symgran.fitting.residuals import normalised  # noqa: E402
 from symgran.paths import read_path, run_path  # noqa: E402
 from symgran.paths.runner import initial_state  # noqa: E402
 from symgran.paths.sensitivity_steps import sensitivity_steps  # noqa: E402
@@ -108,7 +110,7 @@ def sweep_time(folder, n_side, rtol, scheduler, workers):
     out.mkdir(exist_ok=True)
     t = time.perf_counter()
     summary = run_sweep(read_sweep(folder / "sweep.toml"), out, scheduler=scheduler, workers=workers, plots=False,
-                        stream=open("/dev/null", "w"))
+                        stream=io.StringIO())
     elapsed = time.perf_counter() - t
     if summary.failed:
         raise SystemExit(f"the {scheduler} sweep had {summary.failed} failed points")
@@ -164,9 +166,8 @@ def symgran_gradient(rtol, repeat):
 
     def once():
         sens = path_sensitivities(model, x0, steps, WRT, p=P, samples=path.samples, rtol=rtol, atol=ATOL)
-        p, dp = sens.trajectory.column("p"), sens.column("p")
-        k = int(np.argmin(p))
-        return dp[k] / p[0] - p[k] * dp[0] / p[0] ** 2
+        ratio, d_ratio = normalised(sens.trajectory.column("p"), sens.column("p"))
+        return d_ratio[int(np.argmin(ratio))]
     once()
     times, g = [], None
     for _ in range(repeat):

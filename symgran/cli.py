@@ -8,6 +8,8 @@ import os
 import sys
 from pathlib import Path
 
+from derivations import DEFAULT_MODEL
+
 __all__ = ["main"]
 
 
@@ -328,10 +330,10 @@ def main(argv=None) -> int:
     g.set_defaults(func=_generate)
     c = sub.add_parser("calibrate", help="the paper's calibration numbers (Tables 4, 5) from generated code")
     c.add_argument("--json", action="store_true")
-    c.add_argument("--model", default="granular")
+    c.add_argument("--model", default=DEFAULT_MODEL)
     c.set_defaults(func=_calibrate)
     v = sub.add_parser("verify", help="prove D >= 0, unimodularity, hyperelastic reduction; check generated code")
-    v.add_argument("model", nargs="?", default="granular")
+    v.add_argument("model", nargs="?", default=DEFAULT_MODEL)
     v.add_argument("--json", action="store_true")
     v.add_argument("--derivations", help="folder of derivation files (default: the project's derivations/)")
     v.add_argument("--generated", help="folder of generated code (default: the project's generated/)")
@@ -340,7 +342,7 @@ def main(argv=None) -> int:
     pp = sub.add_parser("paper", help="the paper's examples (Figs. 1-6): CSV and PNG")
     pp.add_argument("figure", help="fig1 ... fig6 or all")
     pp.add_argument("--out", default="out", help="output folder (default: out)")
-    pp.add_argument("--model", default="granular")
+    pp.add_argument("--model", default=DEFAULT_MODEL)
     pp.add_argument("--no-plots", action="store_true")
     pp.add_argument("--jobs", type=int, default=None,
                     help="processes that share the figures (default: the cores available; forked on Linux only, "

@@ -24,7 +24,7 @@ complement: k - 1 rows in the k - 1 rates v).  Besides b -> 0, the roots can now
 finite c, where two of them merge: there R_v is singular.  Carrying v as a state,
 
     dt/dtau = b det R_v,   dx/dtau = det R_v (b f0 - a f1),
-    dv/dtau = -adj(R_v) (b R_t + R_x (b f0 - a f1)) - kappa det R_v adj(R_v) R,
+    dv/dtau = -adj(R_v) (b R_t + R_x (b f0 - a f1)) - decay det R_v adj(R_v) R,
 
 (the last term holds R at zero; adj(R_v) R_v = det R_v I) is regular through both, and the margin
 is b det R_v.  For k = 1 there is no v, det R_v = 1, and this is the system above.  R_t, R_x and
@@ -157,16 +157,16 @@ def follow(model, P, fd, Lp_fun, target_fun, sigma, t0, x0, outputs, rtol=1e-10,
         adj = _adjugate(R_v)
         det = float(np.linalg.det(R_v))
         flow = b * f0 - a * f1
-        return L0, f0, f1, a, b, det, (-adj @ (b * R_t + R_x @ flow), -kappa * det * (adj @ R))
+        return L0, f0, f1, a, b, det, (-adj @ (b * R_t + R_x @ flow), -decay * det * (adj @ R))
 
-    kappa = 0.0
+    decay = 0.0
     L0_0, _, _, a0, b0, det0, _ = parts(t0, np.concatenate([x0, np.zeros(m)]))
     margin0 = b0 * det0
     # tau in seconds at the start: dt/dtau = 1 there (the margin's size, 1e16 with three freed rates,
     # would otherwise set tau's scale), increasing
     orient = (1.0 if margin0 >= 0 else -1.0) / max(abs(margin0), 1e-300)
-    if m:     # R decays at DRIFT_RATE per duration: dR/dt = -kappa det^2 R / (b det) = -kappa det / b R
-        kappa = DRIFT_RATE / max(duration, 1e-300) * abs(b0 / det0) * abs(orient) if det0 != 0 else 0.0
+    if m:     # R decays at DRIFT_RATE per duration: dR/dt = -decay det^2 R / (b det) = -decay det / b R
+        decay = DRIFT_RATE / max(duration, 1e-300) * abs(b0 / det0) * abs(orient) if det0 != 0 else 0.0
 
     def rhs(tau, y):
         t, xs = y[0], y[1:]

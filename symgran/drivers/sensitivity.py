@@ -37,6 +37,7 @@ import numpy as np
 
 from ..runtime.captured import CapturedStderr
 from ..runtime.model import Model, load_generated_module
+from ..runtime.tensors import mean_pressure
 from .mixed import mixed_run
 from .step_ode import remember
 from .strain_path import L_INDEX, PathError, StrainSegments, StrainStep, partial_trajectory, step_grid
@@ -322,7 +323,7 @@ def _column_derivative(model, P, traj, states, dL, wrt, name, extra_names=()):
     if name in model.stress_names:
         c = T[model.stress_names.index(name)]
     elif name == "p":
-        c = -(T[0] + T[1] + T[2]) / 3
+        c = mean_pressure(*(T[model.stress_names.index(n)] for n in ("T11", "T22", "T33")))
     else:
         c = module.outputs_expr(x, L, p)[model.output_names.index(name)]
     index = [model.parameter_names.index(w) for w in wrt]

@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..runtime.casadi_calls import call_into
+from ..runtime.tensors import mean_pressure
 from .compiled_ode import Recorder, on_sx_graph, oracle
 from .coupling import L_INDEX
 
@@ -118,7 +119,7 @@ def _coupled_L(cas, step, t, s, xs, ps, coupling, model, depends, L_const):
         return Lv, values, []
     T = cas.stress_expr(xs[:n], ps)
     Td = {name: T[i] for i, name in enumerate(model.stress_names)}
-    Td["p"] = -(Td["T11"] + Td["T22"] + Td["T33"]) / 3
+    Td["p"] = mean_pressure(Td["T11"], Td["T22"], Td["T33"])
     dy = coupling.rhs(y, Td, t)
     dissipation = cas.energetics_expr(xs[:n], Lv, ps)[model.numpy.ENERGETICS_NAMES.index("dissipation")]
     return Lv, values, [ca.vertcat(*dy), dissipation]

@@ -18,6 +18,7 @@ import numpy as np
 from ..runtime.c_library import CLibrary
 from ..runtime.casadi_calls import call_into
 from ..runtime.model import Model
+from ..runtime.tensors import mean_pressure
 from ..runtime.validate import state_problems
 from .coupling import L_INDEX, Coupling
 from .step_ode import build_step, step_dae
@@ -216,7 +217,7 @@ def _post(model: Model, P, t, X, L, J, gamma, steps, extra=None):
         cols[name] = L[:, k]
     for k, name in enumerate(model.stress_names):
         cols[name] = T[:, k]
-    cols["p"] = -(cols["T11"] + cols["T22"] + cols["T33"]) / 3
+    cols["p"] = mean_pressure(cols["T11"], cols["T22"], cols["T33"])
     cols["J"], cols["gamma"] = J, gamma
     for k, name in enumerate(model.state_names):
         cols[name] = X[:, k]

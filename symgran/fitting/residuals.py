@@ -25,7 +25,7 @@ from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from .spec import Fit, FitSpecError
 
-__all__ = ["FitError", "Problem"]
+__all__ = ["FitError", "Problem", "normalised"]
 
 _PICK = {"min": np.argmin, "max": np.argmax, "first": lambda v: 0, "last": lambda v: len(v) - 1}
 
@@ -136,7 +136,7 @@ def _finite(sens, column, data):
     return d
 
 
-def _normalised(values, dvalues):
+def normalised(values, dvalues):
     """c / c0 and its derivative dc/c0 - c dc0/c0^2."""
     c0, dc0 = values[0], dvalues[0]
     return values / c0, dvalues / c0 - np.outer(values, dc0) / c0 ** 2
@@ -148,7 +148,7 @@ def _target(target, t, values, dvalues, data):
         if values[0] == 0:
             raise FitError(f"data {data!r}: target {target.name!r}: {target.column} is 0 at the path's start, so it "
                            f"cannot be normalised by its first value")
-        values, dvalues = _normalised(values, dvalues)
+        values, dvalues = normalised(values, dvalues)
     if target.reduce != "time":
         k = int(_PICK[target.reduce](values))
         return values[k], dvalues[k]
@@ -172,10 +172,8 @@ def _curve(curve, t, values, dvalues):
     if curve.t[0] < t[0] - 1e-12 or curve.t[-1] > t[-1] + 1e-12:
         raise FitSpecError(f"the data of column {curve.column!r} span t = {curve.t[0]!r} ... {curve.t[-1]!r} s, "
                            f"beyond the path's {t[0]!r} ... {t[-1]!r} s")
+    if curve.normalise:         # c/c0 on the outputs, then interpolated: linear, so the same as after
+        values, dvalues = normalised(values, dvalues)
     m = np.interp(curve.t, t, values)
     dm = np.column_stack([np.interp(curve.t, t, dvalues[:, j]) for j in range(dvalues.shape[1])])
-    if curve.normalise:
-        c0, dc0 = values[0], dvalues[0]
-        dm = dm / c0 - np.outer(m, dc0) / c0 ** 2
-        m = m / c0
     return curve.weights * (m - curve.values), curve.weights[:, None] * dm

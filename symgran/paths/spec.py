@@ -36,6 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from derivations import DEFAULT_MODEL
+
 from ..drivers.rates import STRESS_INDEX, FreeDirections
 from ..drivers.strain_path import csv_columns
 from ..runtime.validate import InvalidInputError
@@ -384,7 +386,7 @@ ENGINE_NAMES = ("casadi", "implicit")
 @dataclass
 class Path:
     steps: list
-    model: str = "granular"
+    model: str = DEFAULT_MODEL
     parameters: dict = field(default_factory=dict)
     initial: dict | None = None                      # None: the model's first named state (runner.initial_state)
     block: Block | None = None

@@ -14,6 +14,8 @@ try:
 except ModuleNotFoundError:      # Python 3.10
     import tomli as tomllib
 
+from derivations import DEFAULT_MODEL
+
 from .positions import Positions
 from .spec import (HELD_NAMES, L_NAMES, MAX_REPEAT_DEPTH, SPIN_NAMES, Block, Constant, Expression,
                    Hold, Path, PathSpecError, Ramp, RampTo, Rate, Repeat, Step, Table, where)
@@ -234,7 +236,7 @@ def parse_path(text: str, source: str = "<path>") -> Path:
             if key not in b:
                 raise PathSpecError(f"{_at(source, positions, 'block', None)}: [block] needs {key}")
         block = Block(**{k: _number(v, f"{_at(source, positions, 'block', k)}: block.{k}") for k, v in b.items()})
-    path = Path(steps=steps, model=data.get("model", "granular"), parameters=data.get("parameters", {}),
+    path = Path(steps=steps, model=data.get("model", DEFAULT_MODEL), parameters=data.get("parameters", {}),
                 initial=data.get("initial"), block=block,
                 samples=data.get("samples", 4000), rtol=data.get("rtol"), atol=data.get("atol", 1e-12),
                 substeps=data.get("substeps", 10), engine=data.get("engine"),

@@ -1,6 +1,6 @@
 """Conditions and parameter expressions written in a derivation's metadata, evaluated on arrays.
 
-A derivation states, as short texts, where its branches lie (``"Gamma > 0 and
+A derivation states, as short texts, where its branches lie (``"rate > 0 and
 q < q_max"``), where it is smooth, and bounds or sampling ranges that depend
 on parameters (``"0.999*q_max"``).  They are parsed with ``ast`` (never
 ``eval``) and evaluated with numpy over named arrays: state, input, output and

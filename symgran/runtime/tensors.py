@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SYM_INDEX", "sym_matrix", "sym_components"]
+__all__ = ["SYM_INDEX", "mean_pressure", "sym_matrix", "sym_components"]
 
 #: The same order as ``symgran.symbolic.tensors.SYM_INDEX`` (11 22 33 12 13 23: B11 ... B23, T11 ... T23).
 SYM_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -25,3 +25,8 @@ def sym_components(B):
     """(..., 3, 3) -> (..., 6) components (upper triangle, SYM_INDEX order)."""
     B = np.asarray(B)
     return np.stack([B[..., i, j] for i, j in SYM_INDEX], axis=-1)
+
+
+def mean_pressure(T11, T22, T33):
+    """p = -(T11 + T22 + T33) / 3, the mean pressure every trajectory reports (numpy arrays or CasADi)."""
+    return -(T11 + T22 + T33) / 3

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -131,21 +132,10 @@ def test_the_residual_jacobian_is_the_derivative_of_the_residuals(folder, kind):
         assert np.max(np.abs(J[:, j] - fd)) <= tol * np.linalg.norm(fd), np.max(np.abs(J[:, j] - fd))
 
 
-BLOCK = """samples = 100
-rtol = 1e-10
-atol = 1e-12
-[parameters]
-kappa_c = 0.002
-[initial]
-state = "table5"
-[block]
-H = 0.05
-rho_b = 0.8
-udot0 = 0.0379309
-[[step]]
-label = "block"
-duration = 0.1
-"""
+# Fig. 6's block (examples/paths/fig6_block.toml) for 0.1 s, at looser tolerances than the figure's
+BLOCK = ("samples = 100\nrtol = 1e-10\natol = 1e-12\n" +
+         (Path(__file__).resolve().parents[2] / "examples" / "paths" / "fig6_block.toml").read_text()
+         .replace("duration = 1.0", "duration = 0.1"))
 HELD = PATH.replace('L12 = 0.758618\n', 'L12 = 0.758618\nT22 = "hold"\n', 1)
 BAD = {
     "unknown key": ("[[data]]\npath = \"shear.toml\"\nspeed = 1\n", r"data 1: speed: unknown key"),
