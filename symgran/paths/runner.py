@@ -197,6 +197,7 @@ class _Run:
         if path.rtol is not None:
             kw["rtol"] = path.rtol
         self.strain = StrainSegments(model, P, **kw)
+        self._layout = model.layout
         self.state = self.strain.initial(np.asarray(x0, dtype=float))          # x, J, gamma (, u, u', dissipated)
         self.t = 0.0
         self.T, self.X, self.L, self.S, self.C = [np.array([0.0])], [self.state[None]], [], [np.array([0])], []
@@ -223,7 +224,10 @@ class _Run:
         self.L.append(L)
         self.S.append(np.full(len(t), self.number))
         self.C.append(np.tile(self._cycle_row(), (len(t), 1)))
-        self.state, self.t = X[-1], float(t[-1])
+        # the next step starts from the last row with the tensor's det = 1 restored (``StateLayout.unimodular``):
+        # the defects of many steps would add up; the rows keep what the integrator gave, so the check
+        # below still sees each step's own defect
+        self.state, self.t = self._layout.unimodular(X[-1]), float(t[-1])
         self._unchecked.append((len(self.T) - 1, label))
         self._unchecked_rows += len(t)
         if self._unchecked_rows >= CHECK_ROWS:
@@ -357,7 +361,7 @@ class _Run:
                 if bad is not None:       # nothing of the sub-step is integrated
                     raise ExpressionDomainError(bad[1], None, bad[0])
                 _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[self.model.n_x]), label)
-                rows = self._piece(step, a, b, pieces_L, t_step, n_out, label)
+                rows = self._piece(step, a, b, pieces_L, t_step, n_out, label, lambda: self.path.where_of(index, chain)(None))
             except PathError as exc:
                 if step.until and depth < 8:
                     # the condition may be met before the failure: retry the window in halves
@@ -403,8 +407,11 @@ class _Run:
         return partial_trajectory(self.model, self.P, [np.array([self.t]), t], [self.state[None], X],
                                   [L[:1], L], [np.zeros(1 + len(t))], self.strain.extra_names)
 
-    def _piece(self, step, a, b, pieces_L, t_step, n_out, label):
-        """(t, X, L) rows of one sub-step, its start excluded; a failure raises PathError with ``.rows``."""
+    def _piece(self, step, a, b, pieces_L, t_step, n_out, label, place):
+        """(t, X, L) rows of one sub-step, its start excluded; a failure raises PathError with ``.rows``.
+
+        ``label`` names the step where it runs (with its cycle); ``place()`` names it without the cycle,
+        for what every cycle shares."""
         path, model, P = self.path, self.model, self.P
         names = tuple(step.held)
         t_a = t_step + a
@@ -413,12 +420,13 @@ class _Run:
             local = _local(pieces_L)
             # the sub-step's StrainStep, kept on the path's step: a repeat's next cycle, or the same path
             # run again with other constants (a sweep's points), finds its integrator without writing its
-            # ODE again (StrainStep.built); keyed by what the ODE is made of, so a changed step is new
-            key = (a, b, "local" if local else t_step, step.duration, step.label or label, repr(pieces_L))
+            # ODE again (StrainStep.built); keyed by what the ODE is made of, so a changed step is new.
+            # Not by ``label``, which names the cycle: a failure is reported under ``label`` below
+            key = (a, b, "local" if local else t_step, step.duration, repr(pieces_L))
             sub = step.sub_steps.get(key)
             if sub is None:
                 sub = StrainStep(b - a, _L_function(step, pieces_L, t_step, t_a, t_step + b, local),
-                                 step.label or label, clock="local" if local else "global")
+                                 step.label or place(), clock="local" if local else "global")
                 if len(step.sub_steps) >= SUB_STEPS_KEPT:       # a global-clock step in a repeat: one per cycle
                     del step.sub_steps[next(iter(step.sub_steps))]
                 step.sub_steps[key] = sub

@@ -106,6 +106,18 @@ class StateLayout:
             return np.zeros(len(X))
         return _det3(self.tensor_matrices(X)) - 1
 
+    def unimodular(self, x):
+        """The state ``x`` (n + anything after) with its tensor scaled to det 1.
+
+        A unimodular tensor's rates keep det = 1 exactly, but an integrator's error does not: a step
+        leaves a defect of its tolerance's order, and a path of 10 000 steps adds them up
+        past what ``state_violation`` allows.  Paths take each step's end state through here."""
+        x = np.array(x, dtype=float)
+        if self.tensor:
+            det = float(_det3(self.tensor_matrices(x[:self.n])))
+            x[self.tensor_slice] *= det ** (-1.0 / 3.0)
+        return x
+
     # -- sampling (symgran verify) ------------------------------------------------------
     def sample(self, rng, n, p, smooth=False):
         """n states drawn from the declared domain (``smooth``: the pieces away from kinks)."""

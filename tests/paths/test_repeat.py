@@ -104,15 +104,38 @@ def test_a_quantity_reached_at_a_cycle_end_ends_the_repetition(model):
 
 def test_ramp_cycles_build_their_integrators_once(model):
     """A step that reads only the time since it started is the same in every cycle."""
+    def ramps():
+        return [Step(0.05, L={"L12": Ramp(-G0, G0)}), Step(0.05, L={"L12": Ramp(G0, -G0)})]
     model.built_steps.clear()
-    body = [Step(0.05, L={"L12": Ramp(-G0, G0)}), Step(0.05, L={"L12": Ramp(G0, -G0)})]
-    run_path(Path(steps=[Repeat(3, body)], initial={"state": "table5_mirrored"}, samples=60), model=model)
+    run_path(Path(steps=[Repeat(3, ramps())], initial={"state": "table5_mirrored"}, samples=60), model=model)
     after_three = len(model.built_steps)
     model.built_steps.clear()
+    body = ramps()
     tr = run_path(Path(steps=[Repeat(30, body)], initial={"state": "table5_mirrored"}, samples=600),
                   model=model).trajectory
     assert len(model.built_steps) == after_three <= 2      # one structure per sub-step, whatever the cycles
     assert tr.columns["L12"][-1] == pytest.approx(-G0)
+    # and found by object in every later cycle, without writing the ODE again: one sub-step per step,
+    # whose label is the step's place without the cycle it was first run in
+    for k, step in enumerate(body):
+        (sub,) = step.sub_steps.values()
+        assert len(sub.built) == 1 and sub.label == f"step {k + 1} of step 1"
+
+
+def test_a_long_cyclic_path_does_not_add_up_the_tensors_det_defect(model):
+    """Each step leaves a det B̄e - 1 of its tolerance's order; 150 cycles at rtol 1e-7 add up past
+    the 1e-8 the run checks (at cycle 97) unless each step starts from the unimodular part."""
+    tr = run_path(parse_path("rtol = 1e-7\natol = 1e-9\n" + _reversals(150)), model=model).trajectory
+    defect = model.layout.det_defect(tr.x)
+    assert np.abs(defect).max() < 5e-9 and tr.columns["cycle"][-1] == 150
+
+
+def test_the_unimodular_part_leaves_all_but_the_tensor_alone(model):
+    x = np.array([0.99, 1.0001, 1.0, 1.0, 0.006, 0.002, -0.001, 0.6, 1.02, 0.3])
+    y = model.layout.unimodular(x)
+    assert abs(model.layout.det_defect(y[:model.n_x])[0]) < 1e-15
+    assert np.array_equal(np.delete(y, model.layout.tensor_slice), np.delete(x, model.layout.tensor_slice))
+    assert np.allclose(y[model.layout.tensor_slice] / x[model.layout.tensor_slice], y[1] / x[1])
 
 
 def test_nested_repeats_and_their_cycle_columns(model):
