@@ -204,6 +204,8 @@ def _run(args) -> int:
         except InvalidInputError as exc:
             print(f"symgran run: error: {args.path}: model {path.model!r}: {exc}", file=sys.stderr)
             return 2
+    if path.layer is not None:
+        return _run_layer(args, path, out, stem, model)
     try:
         result = run_path(path, engine=args.engine, model=model)
     except PathSpecError as exc:
@@ -223,6 +225,43 @@ def _run(args) -> int:
         print(f"note: {note}", file=sys.stderr)
     worst = traj.worst()
     print("checks: " + ", ".join(f"{k} = {v:.3g}" for k, v in worst.items()))
+    return 0
+
+
+def _run_layer(args, path, out, stem, model) -> int:
+    """A path with [layer]: NAME.csv (the series), NAME_profiles.csv and, unless --no-plots, NAME.png."""
+    from .paths import PathSpecError, run_layer_path
+    from .structures import LayerError, LayerRunError
+    if args.engine not in (None, "casadi"):
+        print(f"symgran run: error: {args.path}: a layer runs on engine casadi only", file=sys.stderr)
+        return 2
+    files = {"series": out / f"{stem}.csv", "profiles": out / f"{stem}_profiles.csv"}
+    partial = {k: f.with_name(f.stem + ".partial.csv") for k, f in files.items()}
+    try:
+        result = run_layer_path(path, model=model)
+    except (PathSpecError, LayerError) as exc:
+        print(f"symgran run: error: {exc}", file=sys.stderr)
+        return 2
+    except LayerRunError as exc:
+        print(f"symgran run: {args.path} failed: {exc}", file=sys.stderr)
+        out.mkdir(parents=True, exist_ok=True)
+        exc.partial.write_series(partial["series"])
+        exc.partial.write_profiles(partial["profiles"])
+        print(f"wrote what was computed before the failure (to t = {float(exc.partial.series['t'][-1])!r} s) to "
+              f"{partial['series']} and {partial['profiles']}", file=sys.stderr)
+        return 1
+    result.write_series(files["series"])
+    result.write_profiles(files["profiles"])
+    for kind in files:
+        _forget_partial(partial[kind])
+        print(f"wrote {files[kind]}")
+    if not args.no_plots:
+        from .structures.layer_plot import plot_layer
+        plot_layer(result, out / f"{stem}.png", path.title or stem)
+        print(f"wrote {out / (stem + '.png')}")
+    s = result.series
+    print(f"checks: energy_residual = {float(abs(s['energy_residual']).max()):.3g} J/m^2 "
+          f"(of work {float(abs(s['work']).max()):.3g}, dissipated {float(s['dissipated'][-1]):.3g})")
     return 0
 
 

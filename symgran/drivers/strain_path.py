@@ -11,12 +11,12 @@ integrated alongside.  Output is on a grid that includes every step boundary.
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 import numpy as np
 
 from ..runtime.c_library import CLibrary
 from ..runtime.casadi_calls import call_into
+from ..runtime.csv_table import csv_field, write_table
 from ..runtime.model import Model
 from ..runtime.tensors import mean_pressure
 from ..runtime.validate import state_problems
@@ -142,24 +142,10 @@ class Trajectory:
         as repr, about ten times faster, on every core), or in Python without a C compiler.  With
         ``mode="w"`` the file appears whole or not at all (``runtime.atomic``); ``mode="a"`` appends.
         """
-        if mode == "w":
-            from ..runtime.atomic import atomic_path
-            with atomic_path(path) as tmp:
-                self.write_csv(tmp, curve, curve_name, "a", header)
-            return
-        from ..runtime.fast_csv import csv_rows
         names = list(self.column_names) + list(self.extra_columns)
-        cols = ([curve_name] if curve is not None else []) + names
+        fields = ([curve_name] if curve is not None else []) + names
         table = np.column_stack([np.asarray(self.columns[c], dtype=float) for c in names])
-        prefix = "" if curve is None else _csv_field(curve) + ","
-        blocks = csv_rows(table, prefix, threads=os.cpu_count() or 1)
-        if blocks is None:
-            blocks = ["".join(prefix + ",".join(map(repr, row)) + "\r\n" for row in table.tolist()).encode()]
-        with open(path, "ab") as fh:
-            if header:
-                fh.write((",".join(_csv_field(c) for c in cols) + "\r\n").encode())
-            for block in blocks:
-                fh.write(block)
+        write_table(path, fields, table, "" if curve is None else csv_field(curve) + ",", mode, header)
 
 
 def mass_of(model, x, J, P):
@@ -184,11 +170,6 @@ def state_violation(model, X, mass0, P, drift_tol=DRIFT_TOLERANCE):
         why[k] = f"the mass balance rho J drifted by {drift[k]:.4g} (more than {drift_tol:g})"
     bad = np.flatnonzero(why != "")
     return None if not bad.size else (int(bad[0]), why[bad[0]])
-
-
-def _csv_field(value):
-    text = str(value)
-    return '"' + text.replace('"', '""') + '"' if any(ch in text for ch in ',"\r\n') else text
 
 
 class PathError(RuntimeError):

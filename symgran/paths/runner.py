@@ -488,6 +488,8 @@ def run_path(path: Path, engine: str | None = None, model: Model | None = None, 
     if engine not in ENGINES:
         raise PathSpecError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
     path.validate()
+    if path.layer is not None:
+        raise PathSpecError(f"{path.source or 'path'}: a path with [layer] runs with run_layer_path")
     if model is None:
         try:
             model = Model(path.model)

@@ -42,6 +42,7 @@ from ..drivers.rates import STRESS_INDEX, FreeDirections
 from ..drivers.strain_path import csv_columns
 from ..runtime.validate import InvalidInputError
 from .expressions import ExpressionError, compile_expression
+from ..structures.layer import Layer
 from .positions import Positions
 
 __all__ = ["PathSpecError", "Constant", "Ramp", "Table", "Expression", "Hold", "RampTo", "Rate", "Step", "Repeat",
@@ -390,6 +391,7 @@ class Path:
     parameters: dict = field(default_factory=dict)
     initial: dict | None = None                      # None: the model's first named state (runner.initial_state)
     block: Block | None = None
+    layer: Layer | None = None                       # the cells of a layer (issue 17) in place of one point
     samples: int = 4000
     rtol: float | None = None
     atol: float = 1e-12
@@ -442,6 +444,8 @@ class Path:
                 finite_number(value, f"{self.at('block', key)}: block.{key}")
                 if key in ("H", "rho_b") and not value > 0:
                     raise PathSpecError(f"{self.at('block', key)}: block.{key} must be > 0; got {value!r}")
+        if self.layer is not None:
+            self._check_layer_steps()
         columns = None
         if model is not None:
             self._check_initial_keys(model)
@@ -456,6 +460,28 @@ class Path:
             else:
                 raise PathSpecError(f"{w(None)}: a path holds Step or Repeat objects; got {type(step).__name__}")
         return self
+
+    def _check_layer_steps(self):
+        """A layer sets each cell's L itself: its steps give durations (and labels) only."""
+        if self.block is not None:
+            raise PathSpecError(f"{self.at('block', None)}: a path with [layer] takes its block as layer.top = "
+                                "\"block\" (with rho_b), not as [block]")
+        if self.engine == "implicit":
+            raise PathSpecError(f"{self.at(None, 'engine')}: a layer runs on engine casadi only")
+        for n, step in enumerate(self.steps):
+            w = self.where_of((n,), (step,))
+            if isinstance(step, Repeat):
+                raise PathSpecError(f"{w(None)}: a layer runs [[step]] tables one after another; repeats are not "
+                                    "available for a layer yet")
+            for what, keys in (("L", step.L), ("held", step.held), ("until", step.until), ("free", step.free)):
+                if keys:
+                    key = next(iter(keys)) if what != "until" else "until"
+                    raise PathSpecError(f"{w(key)}: {key}: a layer sets each cell's L from its velocities; its "
+                                        "steps take duration and label only (until is not available for a "
+                                        "layer yet)")
+            if step.samples is not None:
+                raise PathSpecError(f"{w('samples')}: samples: a layer's outputs are set by the path's samples "
+                                    "and layer.profile_samples")
 
     def _check_initial_keys(self, model):
         """[initial] names a named state or the model's states (and their aliases)."""

@@ -6,6 +6,7 @@ match the held quantities, malformed prescriptions.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path as _FsPath
 
@@ -16,15 +17,17 @@ except ModuleNotFoundError:      # Python 3.10
 
 from derivations import DEFAULT_MODEL
 
+from ..structures.layer import Layer, LayerError
 from .positions import Positions
 from .spec import (HELD_NAMES, L_NAMES, MAX_REPEAT_DEPTH, SPIN_NAMES, Block, Constant, Expression,
                    Hold, Path, PathSpecError, Ramp, RampTo, Rate, Repeat, Step, Table, where)
 
 __all__ = ["read_path", "parse_path"]
 
-TOP_KEYS = {"title", "model", "engine", "samples", "substeps", "rtol", "atol", "parameters", "initial", "block",
+TOP_KEYS = {"title", "model", "engine", "samples", "substeps", "rtol", "atol", "parameters", "initial", "block", "layer",
             "step"}
 BLOCK_KEYS = {"H", "rho_b", "udot0", "u0"}
+LAYER_KEYS = {f.name for f in dataclasses.fields(Layer)} - {"source"}
 STEP_KEYS = ({"label", "duration", "free", "until", "samples"} | set(L_NAMES) | set(SPIN_NAMES) | {"J"}
              | set(HELD_NAMES))
 REPEAT_KEYS = {"label", "repeat", "step", "until", "samples"}
@@ -217,7 +220,7 @@ def parse_path(text: str, source: str = "<path>") -> Path:
             raise PathSpecError(f"{_at(source, positions, None, key)}: unknown key {key!r}; known: "
                                 f"{', '.join(sorted(TOP_KEYS))}")
     # the keys of [initial] are the model's: checked when the path runs (Path.validate(model=...))
-    for section, known in (("initial", None), ("block", BLOCK_KEYS)):
+    for section, known in (("initial", None), ("block", BLOCK_KEYS), ("layer", LAYER_KEYS)):
         table = data.get(section, {})
         if not isinstance(table, dict):
             raise PathSpecError(f"{_at(source, positions, None, section)}: [{section}] must be a table")
@@ -236,8 +239,22 @@ def parse_path(text: str, source: str = "<path>") -> Path:
             if key not in b:
                 raise PathSpecError(f"{_at(source, positions, 'block', None)}: [block] needs {key}")
         block = Block(**{k: _number(v, f"{_at(source, positions, 'block', k)}: block.{k}") for k, v in b.items()})
+    layer = None
+    if "layer" in data:
+        at = _at(source, positions, "layer", None)
+        for key in ("height", "cells"):
+            if key not in data["layer"]:
+                raise PathSpecError(f"{at}: [layer] needs {key}")
+        named = f"{source}: layer"
+        try:
+            layer = Layer(**data["layer"], source=named)
+        except LayerError as exc:           # named at the line of the key it is about
+            said = str(exc).removeprefix(named + ": ")
+            key = said.split(" ", 1)[0].split(".", 1)[0]
+            raise PathSpecError(f"{_at(source, positions, 'layer', key if key in LAYER_KEYS else None)}: "
+                                f"layer.{said}") from exc
     path = Path(steps=steps, model=data.get("model", DEFAULT_MODEL), parameters=data.get("parameters", {}),
-                initial=data.get("initial"), block=block,
+                initial=data.get("initial"), block=block, layer=layer,
                 samples=data.get("samples", 4000), rtol=data.get("rtol"), atol=data.get("atol", 1e-12),
                 substeps=data.get("substeps", 10), engine=data.get("engine"),
                 title=data.get("title", ""), source=source, lines=lines, positions=positions)

@@ -1,0 +1,29 @@
+"""A path with a [layer] table: its steps run on the layer's cells (``structures.layer_run``)."""
+from __future__ import annotations
+
+from ..runtime.model import Model
+from ..runtime.validate import InvalidInputError
+from ..structures.layer_run import LayerResult, run_layer
+from .runner import _parameters, initial_state
+from .spec import Path, PathSpecError
+
+__all__ = ["run_layer_path"]
+
+
+def run_layer_path(path: Path, model: Model | None = None) -> LayerResult:
+    """Every cell from the path's [initial] state with its [parameters], through its steps; a failure
+    raises ``LayerRunError`` with what was computed before it in ``.partial``."""
+    if path.layer is None:
+        raise PathSpecError(f"{path.source or 'path'}: has no [layer]; run it with run_path")
+    path.validate()
+    if model is None:
+        try:
+            model = Model(path.model)
+        except InvalidInputError as exc:
+            raise PathSpecError(f"{path.at(None, 'model')}: model {path.model!r}: {exc}") from exc
+    path.validate(model=model)
+    P = _parameters(model, path)
+    x0 = initial_state(model, P, path.initial, path.source)
+    kw = {} if path.rtol is None else {"rtol": path.rtol}
+    return run_layer(model, path.layer, x0, P, [(s.duration, s.label) for s in path.steps], samples=path.samples,
+                     atol=path.atol, **kw)

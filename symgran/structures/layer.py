@@ -1,0 +1,123 @@
+"""A layer of material points across its height, sheared in x1, with its own inertia (issue 17).
+
+The layer of initial height H lies on a plane inclined at theta, infinite in x1 and x3, with x2
+across it.  It is cut into ``cells`` of equal mass per area (mass coordinates), each one
+material point of the model; the horizontal velocity v1 lives on the cells' faces (nodes), the
+bottom node held at rest (no slip).  In cell i, L12 = (v_{i+1} - v_i)/h_i, the project's
+L_ij = dv_i/dx_j, and every other component of L is 0 (``vertical = "fixed"``: the cells keep
+their height, as Fig. 6's layer does).
+
+The horizontal momentum balance rho Dv1/Dt = dT12/dx2 + rho g sin(theta), integrated over the
+mass M_j that a node carries (half of each cell beside it, and the block on top), is
+
+    M_j v_j' = T12(cell above) - T12(cell below) + M_j g sin(theta),
+
+with T12 = 0 above a free surface.  The semi-discrete system conserves energy exactly: the
+kinetic energy's rate is the work of gravity and of the top less the cells' stress power, which
+is each cell's stored-energy rate plus its dissipation (``layer_ode``).
+
+This module holds the layer's description and its checks; ``layer_ode`` writes the ODE and
+``layer_run`` integrates it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+__all__ = ["Layer", "LayerError", "TOPS", "VERTICAL"]
+
+TOPS = ("free", "block", "velocity")
+VERTICAL = ("held", "fixed")
+
+
+class LayerError(ValueError):
+    """A layer that cannot be built or run as described; the message names the quantity."""
+
+
+@dataclass(frozen=True)
+class Layer:
+    """The layer's geometry, loads and boundary conditions (the ``[layer]`` table of a path).
+
+    ``top``: ``"free"`` (T12 = 0 above the top cell), ``"block"`` (a block of ``rho_b`` kg/m^2
+    that moves with the top, Section 5.5's, starting at ``udot0`` m/s: by default the start's own
+    top velocity) or ``"velocity"`` (the top moves at ``v`` m/s).  ``start``: ``"rest"``, or
+    ``{"gamma_dot": g}`` for a uniform shear rate g, the velocity growing linearly from the bottom.
+    """
+
+    height: float
+    cells: int
+    slope_deg: float = 0.0
+    gravity: float = 9.81
+    vertical: str = "held"
+    top: str = "free"
+    inertia: bool = True
+    start: object = "rest"
+    profile_samples: int = 50
+    rho_b: float | None = None
+    udot0: float | None = None
+    weight: bool = False
+    v: float | None = None
+    source: str = field(default="layer", compare=False)
+
+    def __post_init__(self):
+        at = f"{self.source}: "
+        _positive(at, "height", self.height, "m")
+        if isinstance(self.cells, bool) or not isinstance(self.cells, int) or self.cells < 1:
+            raise LayerError(f"{at}cells = {self.cells!r} must be a whole number >= 1")
+        if not (isinstance(self.slope_deg, (int, float)) and -90.0 < self.slope_deg < 90.0):
+            raise LayerError(f"{at}slope_deg = {self.slope_deg!r} must be a number in (-90, 90)")
+        if not (isinstance(self.gravity, (int, float)) and math.isfinite(self.gravity) and self.gravity >= 0):
+            raise LayerError(f"{at}gravity = {self.gravity!r} m/s^2 must be a finite number >= 0")
+        if self.vertical not in VERTICAL:
+            raise LayerError(f"{at}vertical = {self.vertical!r} must be one of {', '.join(map(repr, VERTICAL))}")
+        if self.top not in TOPS:
+            raise LayerError(f"{at}top = {self.top!r} must be one of {', '.join(map(repr, TOPS))}")
+        if not isinstance(self.inertia, bool):
+            raise LayerError(f"{at}inertia = {self.inertia!r} must be true or false")
+        if isinstance(self.profile_samples, bool) or not isinstance(self.profile_samples, int) \
+                or self.profile_samples < 1:
+            raise LayerError(f"{at}profile_samples = {self.profile_samples!r} must be a whole number >= 1")
+        self.start_rate()                   # checks start
+        given = {"rho_b": self.rho_b, "udot0": self.udot0, "v": self.v}
+        needs = {"block": ("rho_b",), "velocity": ("v",), "free": ()}[self.top]
+        for name in needs:
+            if given[name] is None:
+                raise LayerError(f"{at}top = {self.top!r} needs {name}")
+        for name, value in given.items():
+            if value is not None and name not in needs + (("udot0",) if self.top == "block" else ()):
+                raise LayerError(f"{at}{name} = {value!r} applies to top = "
+                                 f"{'block' if name != 'v' else 'velocity'} only, not top = {self.top!r}")
+        if self.rho_b is not None:
+            _positive(at, "rho_b", self.rho_b, "kg/m^2")
+        for name in ("udot0", "v"):
+            value = given[name]
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise LayerError(f"{at}{name} = {value!r} m/s must be a finite number")
+        if self.weight and self.top != "block":
+            raise LayerError(f"{at}weight = true applies to top = 'block' only")
+
+    def start_rate(self) -> float:
+        """The uniform shear rate of the start (0 at rest)."""
+        at = f"{self.source}: start"
+        if self.start == "rest":
+            return 0.0
+        if isinstance(self.start, dict) and set(self.start) == {"gamma_dot"}:
+            g = self.start["gamma_dot"]
+            if isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g):
+                return float(g)
+            raise LayerError(f"{at}.gamma_dot = {g!r} 1/s must be a finite number")
+        raise LayerError(f"{at} = {self.start!r} must be \"rest\" or {{gamma_dot = <1/s>}}")
+
+    def unavailable(self):
+        """What this layer asks for that the solver does not do yet, in words (None: all of it)."""
+        if self.vertical == "held":
+            return ("vertical = 'held' (each cell holding its overburden) is not implemented yet; "
+                    "vertical = 'fixed' is")
+        if self.weight:
+            return "weight = true loads the layer only with vertical = 'held', which is not implemented yet"
+        return None
+
+
+def _positive(at, name, value, unit):
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
+        raise LayerError(f"{at}{name} = {value!r} {unit} must be a finite number > 0")

@@ -1,0 +1,235 @@
+"""The layer with inertia (issue 17), vertical = "fixed": its one-cell limit, energy, convergence,
+inputs and failures."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from symgran.drivers.coupling import sliding_block
+from symgran.drivers.strain_path import StrainStep, constant, run_strain_path
+from symgran.structures import Layer, LayerError, LayerRunError, run_layer
+from symgran.structures import layer_ode, layer_run
+
+G0 = 0.758618                # Table 5's shear rate, 1/s
+H = 0.05                     # Fig. 6's layer, m
+
+
+def _table5(model):
+    return np.array(model.numpy.NAMED_STATES["table5"]["x"])
+
+
+def _at_rest(model):
+    """Table 5's J_se and phi_s with Be_bar = I: no shear stress."""
+    x = _table5(model)
+    x[model.layout.tensor_slice] = [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+    return x
+
+
+def _slope(cells, **kw):
+    return Layer(height=H, cells=cells, slope_deg=22.0, vertical="fixed", top="free", **kw)
+
+
+def _energy_error(series):
+    scale = max(np.abs(series["work"]).max(), series["stored_energy"].max(), series["dissipated"].max())
+    return np.abs(series["energy_residual"]).max() / scale
+
+
+def test_one_cell_is_the_block_carrying_half_the_layers_mass(model):
+    """One cell under the block of Fig. 6: its top node carries the block and half the cell, so the
+    run is Section 5.5's block coupling with rho_b + rho H / 2, an independent code path."""
+    P = model.parameters(kappa_c=0.002)
+    x0 = _table5(model)
+    rho_b = 0.8e-4 * P[model.parameter_names.index("G_s")]
+    layer = Layer(height=H, cells=1, gravity=0.0, vertical="fixed", top="block", rho_b=rho_b,
+                  start={"gamma_dot": G0}, profile_samples=10)
+    s = run_layer(model, layer, x0, P, 0.3, samples=300, rtol=1e-10).series
+    rho = float(model.numpy.density(x0, P))
+    block = sliding_block(H, rho_b + rho * H / 2, G0 * H)
+    c = run_strain_path(model, x0, [StrainStep(0.3, constant(np.zeros(9)), "block")], p=P, samples=300,
+                        coupling=block, rtol=1e-10).columns
+    assert np.allclose(c["t"], s["t"], rtol=0, atol=1e-15)
+    for name in ("u", "udot"):
+        assert np.max(np.abs(c[name] - s[name])) <= 1e-7 * np.max(np.abs(c[name])), name
+    # the block coupling's dissipated is per volume, the layer's per area
+    assert np.max(np.abs(c["dissipated"] * H - s["dissipated"])) <= 1e-7 * s["dissipated"][-1]
+    assert s["udot"][0] == pytest.approx(G0 * H) and np.all(s["h"] == H)
+
+
+def test_slope_flow_keeps_its_energy_account(model):
+    """kinetic + stored + dissipated - work stays at its start to 1e-6 of the largest of them."""
+    r = run_layer(model, _slope(16), _at_rest(model), model.parameters(), 0.2, samples=40, rtol=1e-9)
+    s = r.series
+    assert s["v_top"][-1] > 0.1 and s["dissipated"][-1] > 0          # it flows, and yields
+    assert _energy_error(s) < 1e-6
+
+
+def test_a_wrong_momentum_term_breaks_the_energy_account(model, monkeypatch):
+    """Gravity pulling the nodes up the slope while the work counts it down: the account shows it."""
+    made = layer_ode.node_balance
+
+    def wrong_way(T12, M, M_inertia, g_along, nodes):
+        return made(T12, M, M_inertia, -g_along, nodes)
+    monkeypatch.setattr(layer_ode, "node_balance", wrong_way)
+    s = run_layer(model, _slope(16), _at_rest(model), model.parameters(), 0.2, samples=40, rtol=1e-9).series
+    assert _energy_error(s) > 1e-2
+
+
+def test_the_top_velocity_converges_as_the_cells_double(model):
+    """Flow down a 22 degree slope from rest for 0.2 s: the largest difference in v_top between 4
+    and 8, 8 and 16, 16 and 32 cells falls each time (by 7.8x, then 2x with rtol 1e-8: the yield
+    front crosses cells, so the order is not regular); the observed orders are printed."""
+    P, x0 = model.parameters(), _at_rest(model)
+    v = {n: run_layer(model, _slope(n, profile_samples=5), x0, P, 0.2, samples=20, rtol=1e-8).series["v_top"]
+         for n in (4, 8, 16, 32)}
+    d = [np.max(np.abs(v[n] - v[2 * n])) for n in (4, 8, 16)]
+    order = np.log2(np.array(d[:-1]) / np.array(d[1:]))
+    print(f"max |v_top(N) - v_top(2N)| for N = 4, 8, 16: {d}; observed orders {order}")
+    assert d[1] < d[0] / 1.5 and d[2] < d[1] / 1.5 and d[2] < 1e-2 * np.max(np.abs(v[32]))
+
+
+def test_a_start_at_rest_has_no_distortion_and_no_shear_stress(model):
+    r = run_layer(model, _slope(4, profile_samples=1), _table5(model), model.parameters(), 0.01, samples=1)
+    assert np.all(r.profiles["T12"][0] == 0) and np.all(r.profiles["b12"][0] == 0)
+    assert np.all(r.profiles["J_se"][0] == _table5(model)[0])
+
+
+def test_profiles_are_the_cells_at_the_profile_times(model):
+    P, x0 = model.parameters(), _at_rest(model)
+    r = run_layer(model, _slope(8, profile_samples=4), x0, P, 0.1, samples=10)
+    assert np.allclose(r.profile_times, [0.0, 0.025, 0.05, 0.075, 0.1])
+    assert len(r.series["t"]) == 13                      # 10 rounded up to 3 per profile interval, and t = 0
+    y = r.profiles["y"]
+    assert y.shape == (5, 8) and np.allclose(y[0], (np.arange(8) + 0.5) * H / 8)
+    assert np.all(r.profiles["v"][0] == 0) and r.profiles["v"][-1, -1] > r.profiles["v"][-1, 0] > 0
+    for name in (*model.state_names, *model.stress_names, *model.output_names, "L12"):
+        assert r.profiles[name].shape == (5, 8), name
+    # the nodes from the centres, up from the bottom at rest: the top node is the series' v_top
+    nodes = [0.0]
+    for c in r.profiles["v"][-1]:
+        nodes.append(2 * c - nodes[-1])
+    assert r.series["t"][-1] == pytest.approx(0.1) and nodes[-1] == pytest.approx(r.series["v_top"][-1], rel=1e-9)
+    assert np.allclose(r.profiles["L12"][-1], np.diff(nodes) / (H / 8))
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"height": 0.0}, "height = 0.0 m must be a finite number > 0"),
+    ({"cells": 0}, "cells = 0 must be a whole number >= 1"),
+    ({"cells": 2.5}, "cells = 2.5 must be a whole number >= 1"),
+    ({"slope_deg": 95.0}, "slope_deg = 95.0 must be a number in (-90, 90)"),
+    ({"gravity": -1.0}, "gravity = -1.0 m/s^2 must be a finite number >= 0"),
+    ({"vertical": "free"}, "vertical = 'free' must be one of 'held', 'fixed'"),
+    ({"top": "lid"}, "top = 'lid' must be one of 'free', 'block', 'velocity'"),
+    ({"top": "block"}, "top = 'block' needs rho_b"),
+    ({"top": "velocity"}, "top = 'velocity' needs v"),
+    ({"top": "block", "rho_b": -0.8}, "rho_b = -0.8 kg/m^2 must be a finite number > 0"),
+    ({"v": 0.1}, "v = 0.1 applies to top = velocity only, not top = 'free'"),
+    ({"start": "moving"}, "start = 'moving' must be \"rest\" or {gamma_dot = <1/s>}"),
+    ({"start": {"gamma_dot": float("nan")}}, "start.gamma_dot = nan 1/s must be a finite number"),
+    ({"profile_samples": 0}, "profile_samples = 0 must be a whole number >= 1"),
+])
+def test_a_bad_layer_is_refused_naming_the_quantity(change, words):
+    kw = {"height": H, "cells": 4, "vertical": "fixed", **change}
+    with pytest.raises(LayerError) as info:
+        Layer(**kw)
+    assert words in str(info.value)
+
+
+def test_what_is_not_implemented_yet_says_so(model):
+    for layer, words in ((Layer(height=H, cells=4), "vertical = 'held'"),):
+        with pytest.raises(LayerError, match=words):
+            run_layer(model, layer, _at_rest(model), model.parameters(), 0.1)
+    with pytest.raises(LayerError, match="duration = -1"):
+        run_layer(model, _slope(4), _at_rest(model), model.parameters(), -1)
+
+
+class _FailingAt:
+    """An integrator whose ``n``-th call fails as CVODES does, or returns a NaN state (``nan``)."""
+
+    def __init__(self, integrator, n, nan=False):
+        self.integrator, self.n, self.nan, self.calls = integrator, n, nan, 0
+
+    def __call__(self, **kw):
+        self.calls += 1
+        out = self.integrator(**kw)
+        if self.calls == self.n and not self.nan:
+            raise RuntimeError('.../cvodes_interface.cpp:403: CVode returned "CV_TOO_MUCH_WORK". Consult ...')
+        if self.calls == self.n:
+            xf = np.array(out["xf"])
+            xf[3, -1] = np.nan
+            out = {"xf": xf}
+        return out
+
+
+@pytest.mark.parametrize("nan", [False, True])
+def test_a_failed_run_says_when_and_keeps_the_chunks_before(model, monkeypatch, nan):
+    made = layer_run.layer_ode
+    monkeypatch.setattr(layer_run, "layer_ode", lambda *a: dataclasses.replace(
+        made(*a), integrator=_FailingAt(made(*a).integrator, 3, nan)))
+    with pytest.raises(LayerRunError) as info:
+        run_layer(model, _slope(4, profile_samples=10), _at_rest(model), model.parameters(), 0.2, samples=10)
+    exc, kept = info.value, info.value.partial
+    if nan:     # the third chunk's rows up to the bad one are kept
+        assert "cell 1: a state that is not a finite real number at t = 0.06 s" in str(exc)
+        assert kept.series["t"][-1] == pytest.approx(0.04)
+    else:
+        assert "failed after t = 0.04 s: CVode returned CV_TOO_MUCH_WORK: it took max_num_steps" in str(exc)
+        assert kept.series["t"][-1] == pytest.approx(0.04)
+    assert np.allclose(kept.profile_times, [0.0, 0.02, 0.04])
+    assert np.all(np.isfinite(kept.series["v_top"]))
+
+
+@pytest.mark.slow
+def test_fig6s_set_up_converges_as_the_cells_double(model):
+    """The block on the inertial layer (examples/layers/fig6_layer_inertia.toml) for 0.1 s: the
+    largest difference in u at four times falls by more than 2x from (50, 100) to (100, 200) cells
+    (docs/layer.md's table; 25 to 50 is not yet asymptotic)."""
+    P = model.parameters(kappa_c=0.002)
+    u = {}
+    for n in (50, 100, 200):
+        layer = Layer(height=H, cells=n, gravity=0.0, vertical="fixed", top="block", rho_b=0.8,
+                      start={"gamma_dot": G0}, profile_samples=10)
+        u[n] = run_layer(model, layer, _table5(model), P, 0.1, samples=20).series["u"][[5, 10, 15, 20]]
+    assert u[100] == pytest.approx([4.2343e-4, 4.5953e-4, 3.2319e-4, 2.9512e-4], rel=1e-4)
+    d1, d2 = np.max(np.abs(u[50] - u[100])), np.max(np.abs(u[100] - u[200]))
+    assert d2 < d1 / 2 and d2 < 0.05 * np.max(np.abs(u[200]))
+
+
+@pytest.mark.parametrize("cells", [1, 3, 8])
+def test_without_the_layers_inertia_the_block_is_fig6_on_any_number_of_cells(model, cells):
+    """The homogeneous limit: no gravity, fixed heights, the layer's inertia dropped, the block on
+    top and a uniform start.  The nodes' force balances are IDAS's constraints, and every cell
+    stays the one material point of Fig. 6 (the paper's example, by the block coupling)."""
+    from symgran.examples.paper import fig6
+    P = model.parameters(kappa_c=0.002)
+    ref = fig6(model, duration=0.2, samples=40, rtol=1e-10)["block"].columns
+    layer = Layer(height=H, cells=cells, gravity=0.0, vertical="fixed", top="block", rho_b=0.8, inertia=False,
+                  start={"gamma_dot": G0}, profile_samples=4)
+    r = run_layer(model, layer, _table5(model), P, 0.2, samples=40, rtol=1e-10)
+    for name in ("u", "udot"):
+        assert np.max(np.abs(r.series[name] - ref[name])) <= 1e-6 * np.max(np.abs(ref[name])), name
+    k = [int(np.argmin(np.abs(ref["t"] - t))) for t in r.profile_times]
+    for name in ("b12", "J_se", "phi_s"):
+        assert np.allclose(r.profiles[name], ref[name][k][:, None], rtol=0, atol=1e-9), name
+    assert _energy_error(r.series) < 1e-6
+
+
+def test_without_inertia_a_prescribed_top_shears_every_cell_alike(model):
+    """Table 5's steady shear under a top moving at g0 H: every cell is the material point sheared at
+    g0, and the traction's work is what they dissipate and store."""
+    x0 = _table5(model)
+    layer = Layer(height=H, cells=4, gravity=0.0, vertical="fixed", top="velocity", v=G0 * H, inertia=False,
+                  start={"gamma_dot": G0}, profile_samples=2)
+    r = run_layer(model, layer, x0, model.parameters(), 0.2, samples=4, rtol=1e-10)
+    assert np.allclose(r.profiles["L12"], G0, rtol=1e-9)
+    L = np.zeros(9)
+    L[1] = G0
+    point = run_strain_path(model, x0, [StrainStep(0.2, constant(L), "shear")], p=model.parameters(), samples=2,
+                            rtol=1e-10).columns
+    for name in model.state_names:
+        assert np.allclose(r.profiles[name], point[name][:, None], rtol=0, atol=1e-9), name
+    s = r.series
+    stored = s["stored_energy"][-1] - s["stored_energy"][0]
+    assert s["work"][-1] == pytest.approx(s["dissipated"][-1] + stored, rel=1e-8) and s["work"][-1] > 0
+    assert np.all(s["kinetic_energy"] == 0)
