@@ -56,3 +56,10 @@ def test_the_handwritten_model_is_the_generated_one(model, P):
         broken = hw.rates(x, L, dict(hw.TABLE4, a3=41.0))
         differs.append(not np.allclose(broken, f_gen, rtol=1e-9, atol=1e-12 * np.max(np.abs(f_gen))))
     assert any(differs)
+
+
+def test_the_layer_benchmark_runs_in_quick_mode():
+    r = subprocess.run([sys.executable, str(BENCH / "layer.py"), "--quick"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 4 and all("us/step/cell" in line for line in lines)

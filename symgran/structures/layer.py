@@ -95,6 +95,8 @@ class Layer:
                 raise LayerError(f"{at}{name} = {value!r} m/s must be a finite number")
         if self.weight and self.top != "block":
             raise LayerError(f"{at}weight = true applies to top = 'block' only")
+        if self.weight and self.vertical != "held":
+            raise LayerError(f"{at}weight = true loads the cells only with vertical = 'held'")
 
     def start_rate(self) -> float:
         """The uniform shear rate of the start (0 at rest)."""
@@ -107,15 +109,6 @@ class Layer:
                 return float(g)
             raise LayerError(f"{at}.gamma_dot = {g!r} 1/s must be a finite number")
         raise LayerError(f"{at} = {self.start!r} must be \"rest\" or {{gamma_dot = <1/s>}}")
-
-    def unavailable(self):
-        """What this layer asks for that the solver does not do yet, in words (None: all of it)."""
-        if self.vertical == "held":
-            return ("vertical = 'held' (each cell holding its overburden) is not implemented yet; "
-                    "vertical = 'fixed' is")
-        if self.weight:
-            return "weight = true loads the layer only with vertical = 'held', which is not implemented yet"
-        return None
 
 
 def _positive(at, name, value, unit):

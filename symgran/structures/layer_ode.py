@@ -27,26 +27,31 @@ import numpy as np
 
 from ..drivers.compiled_ode import Recorder, on_sx_graph, oracle
 from ..drivers.coupling import L_INDEX
+from ..drivers.sundials import said
+from ..runtime.captured import CapturedStderr
 
 __all__ = ["DRIFT_RATE", "LayerGeometry", "LayerODE", "layer_ode", "node_balance"]
 
 DRIFT_RATE = 10.0           # 1/s: Baumgarte's alpha for the force balance of nodes without inertia
+FIRST_TIME = 1e-6           # of a call: where IDAS's solve for consistent algebraic states aims
 
 
 @dataclass(frozen=True)
 class LayerGeometry:
-    """Masses and heights per area: cells' ``dm`` and ``h`` (N), nodes' ``M`` (N + 1, the bottom's
-    unused), and the top's added mass (the block's)."""
+    """Masses and heights per area: cells' ``dm`` and initial heights ``h`` (N), nodes' masses (N + 1,
+    the bottom's unused), and gravity along and across the slope."""
 
     dm: np.ndarray
     h: np.ndarray
-    M: np.ndarray               # the mass each node carries (its weight)
+    M: np.ndarray               # the mass each node carries, the block's included (its weight along the slope)
     g_along: float              # g sin(theta)
     M_inertia: np.ndarray       # the mass each node accelerates: M, or without the layer's inertia the block's
+    M_load: np.ndarray          # the mass whose weight each node lays on the cells below (the block's if weight)
+    g_normal: float = 0.0       # g cos(theta)
 
     @classmethod
     def of(cls, layer, rho0):
-        """Equal masses per area from the cells' initial densities rho0 (N) and height H."""
+        """Masses per area from the cells' initial densities rho0 (N), each cell of height H / N."""
         n = layer.cells
         h = np.full(n, layer.height / n)
         dm = np.asarray(rho0, dtype=float) * h
@@ -54,12 +59,22 @@ class LayerGeometry:
         M[1:] += 0.5 * dm
         M[:-1] += 0.5 * dm
         M[0] = 0.0
+        M_load = M.copy()
         if layer.top == "block":
             M[-1] += layer.rho_b
+            if layer.weight:
+                M_load[-1] += layer.rho_b
         M_inertia = M.copy() if layer.inertia else np.zeros(n + 1)
         if not layer.inertia and layer.top == "block":
             M_inertia[-1] = layer.rho_b
-        return cls(dm, h, M, layer.gravity * np.sin(np.radians(layer.slope_deg)), M_inertia)
+        theta = np.radians(layer.slope_deg)
+        return cls(dm, h, M, layer.gravity * np.sin(theta), M_inertia, M_load, layer.gravity * np.cos(theta))
+
+    def overburden(self):
+        """T22 that each cell holds with ``vertical = "held"``: minus the weight across the slope of
+        what lies above its centre (half its own mass, the cells above, a block's if it weighs)."""
+        above = np.cumsum(self.M_load[::-1])[::-1]          # above[j] = sum of M_load[j:]
+        return -self.g_normal * above[1:]
 
     def node_heights(self):
         """Heights of the N + 1 nodes above the bottom."""
@@ -70,30 +85,51 @@ class LayerGeometry:
 class LayerODE:
     """Where each quantity sits in a row, and the integrator over tau in [0, 1].
 
-    A row is the integrator's states (the cells', the velocities of the nodes with inertia, u,
-    dissipated, work), then its algebraic states (the velocities of the nodes without inertia,
-    with ``inertia = false``).  ``slots[j - 1]``: where node j's velocity sits in a row."""
+    A row is the integrator's states -- the cells' model states, with ``vertical = "held"`` the
+    cells' height ratios J_i = h_i / h_i(0), the velocities of the nodes with inertia, u,
+    dissipated, work -- then its algebraic states: the velocities of the nodes without inertia,
+    then with ``vertical = "held"`` each cell's freed L22.  ``slots[j - 1]``: where node j's
+    velocity sits in a row."""
 
     n_cells: int
     n_x: int                   # the model's states per cell
     n_diff: int                # the integrator's states
     slots: tuple               # for the free nodes 1 ... n_v
     v_top: float | None        # the prescribed top velocity (None: a state)
-    integrator: object         # casadi.Function (x0 - offset, z0, p = [P, delta]) -> xf - offset (, zf)
+    integrator: object         # casadi.Function (x0 - offset, z0, p) -> xf - offset (, zf)
     offset: np.ndarray
     n_out: int
+    held: bool = False         # vertical = "held": J_i after the cells' states, L22_i last
+    n_alg: int = 0
+    h0: np.ndarray | None = None
+    targets: np.ndarray | None = None     # each cell's T22 with vertical = "held"
+    alpha: float = DRIFT_RATE
+    model: object = None
 
     @property
     def size(self):
         return self.n_diff + self.n_alg
 
-    @property
-    def n_alg(self):
-        return sum(1 for k in self.slots if k >= self.n_diff)
-
     def cells(self, Z):
         """The cells' states (rows, N, n_x) of rows Z (rows, size)."""
         return Z[..., :self.n_cells * self.n_x].reshape(Z.shape[:-1] + (self.n_cells, self.n_x))
+
+    def heights(self, Z):
+        """The cells' heights (rows, N)."""
+        if not self.held:
+            return np.broadcast_to(self.h0, Z.shape[:-1] + (self.n_cells,))
+        k = self.n_cells * self.n_x
+        return self.h0 * Z[..., k:k + self.n_cells]
+
+    def J(self, Z):
+        """det F of each cell (rows, N): its height ratio (1 with fixed heights)."""
+        return self.heights(Z) / self.h0
+
+    def L22(self, Z):
+        """Each cell's L22 (rows, N): the freed rates with ``vertical = "held"``, else 0."""
+        if not self.held:
+            return np.zeros(Z.shape[:-1] + (self.n_cells,))
+        return Z[..., self.size - self.n_cells:]
 
     def velocities(self, Z):
         """All N + 1 node velocities (rows, N + 1), the bottom's 0 and a prescribed top's included."""
@@ -108,9 +144,12 @@ class LayerODE:
         return Z[..., k - 3], Z[..., k - 2], Z[..., k - 1]
 
     def state(self, X, v_nodes, u=0.0, dissipated=0.0, work=0.0):
-        """The row from the cells' states X (N, n_x) and the N + 1 node velocities."""
+        """The row from the cells' states X (N, n_x) and the N + 1 node velocities (J = 1, L22 = 0)."""
         row = np.zeros(self.size)
-        row[:self.n_cells * self.n_x] = np.asarray(X, dtype=float).reshape(-1)
+        n = self.n_cells * self.n_x
+        row[:n] = np.asarray(X, dtype=float).reshape(-1)
+        if self.held:
+            row[n:n + self.n_cells] = 1.0
         row[list(self.slots)] = np.asarray(v_nodes, dtype=float)[1:1 + len(self.slots)]
         row[self.n_diff - 3:self.n_diff] = u, dissipated, work
         return row
@@ -118,9 +157,17 @@ class LayerODE:
     def run(self, row, p_full):
         """The rows at the n_out outputs from ``row`` at tau = 0: (n_out, size)."""
         args = {"x0": row[:self.n_diff] - self.offset, "p": p_full}
+        integrator = self.integrator
         if self.n_alg:
             args["z0"] = row[self.n_diff:]
-        out = self.integrator(**args)
+        captured = CapturedStderr()         # IDAS writes its own warnings to stderr: they join its failure
+        try:
+            with captured:
+                out = integrator(**args)
+        except RuntimeError as exc:
+            chatter = " | ".join(dict.fromkeys(line for line in captured.text.splitlines() if line.strip()))
+            raise RuntimeError(said(exc) + (f" (SUNDIALS, in the interval's own time: {chatter})" if chatter
+                                            else "")) from exc
         xf = np.array(out["xf"]).T + self.offset
         return np.column_stack([xf, np.array(out["zf"]).T]) if self.n_alg else xf
 
@@ -135,7 +182,8 @@ def node_balance(T12, M, M_inertia, g_along, nodes):
 
 def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, alpha=DRIFT_RATE) -> LayerODE:
     """The layer's integrator over tau in [0, 1] (t = tau delta from the chunk's start) with
-    ``n_out`` equal outputs; ``externals`` None for the SX graph.
+    ``n_out`` equal outputs, p = [P, delta] (and with ``vertical = "held"`` each cell's branch
+    sigma_i); ``externals`` None for the SX graph.
 
     Without inertia a node's force balance is a constraint on the cells' stresses, not on the
     velocities; held through its rate (index 1, as ``drivers.mixed`` holds a stress),
@@ -143,55 +191,99 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
         d/dt (T12_j - T12_{j-1}) + alpha (T12_j - T12_{j-1} + M_j g sin(theta)) = 0,
 
     it fixes the node's velocity, an algebraic state of IDAS (alpha: Baumgarte's drift correction).
+    With ``vertical = "held"`` each cell holds T22 at its overburden the same way, through
+    d/dt T22_i + alpha (T22_i - target_i) = 0, with L22_i its algebraic state.  The stress rate
+    has a kink where D.I = L22_i changes sign (``drivers/mixed.py``); on the branch sigma_i
+    (+1 compaction, -1 dilation) it is written through the branch's affine extension in
+    c_i = -L22_i, which is smooth and exact on the branch.
     """
     n, nx = layer.cells, model.n_x
+    held = layer.vertical == "held"
     prescribed = layer.top == "velocity"
     n_v = n - 1 if prescribed else n
     nodes = range(1, n_v + 1)
     inertial = [j for j in nodes if geometry.M_inertia[j] > 0]
     massless = [j for j in nodes if geometry.M_inertia[j] == 0]
-    n_diff = n * nx + len(inertial) + 3
+    n_J = n if held else 0
+    n_diff = n * nx + n_J + len(inertial) + 3
+    n_alg = len(massless) + (n if held else 0)
     n_p = len(model.parameter_names)
     tau, ys, ps, delta = ca.SX.sym("tau"), ca.SX.sym("y", n_diff), ca.SX.sym("p", n_p), ca.SX.sym("delta")
-    ws = ca.SX.sym("w", len(massless))
+    sigma = ca.SX.sym("sigma", n if held else 0)
+    ws = ca.SX.sym("w", n_alg)
     offset = np.zeros(n_diff)
     offset[:n * nx] = np.tile(model.layout.reference(), n)
+    offset[n * nx:n * nx + n_J] = 1.0
     xs = ys + ca.DM(offset)
-    slot = {j: n * nx + k for k, j in enumerate(inertial)}
+    slot = {j: n * nx + n_J + k for k, j in enumerate(inertial)}
     slot.update({j: n_diff + k for k, j in enumerate(massless)})
     row = ca.vertcat(xs, ws)
     v = [ca.SX(0.0)] + [row[slot[j]] for j in nodes] + ([ca.SX(float(layer.v))] if prescribed else [])
+    J = [xs[n * nx + i] for i in range(n)] if held else [1.0] * n
+    L22 = [ws[len(massless) + i] for i in range(n)] if held else [0.0] * n
+    h = [geometry.h[i] * J[i] for i in range(n)]
     rec = Recorder(externals, nx)
     energetics = list(model.numpy.ENERGETICS_NAMES)
-    k12 = list(model.stress_names).index("T12")
-    rates, T12, T12_rate, dissipation = [], [], [], 0
+    k12, k22 = list(model.stress_names).index("T12"), list(model.stress_names).index("T22")
+    targets = geometry.overburden()
+    I3 = ca.DM(np.eye(3).reshape(9))
+    rates, T12, T12_rate, holds, dissipation = [], [], [], [], 0
     for i in range(n):
         x = xs[i * nx:(i + 1) * nx]
+
         L = [ca.SX(0.0)] * 9
-        L[L_INDEX["L12"]] = (v[i + 1] - v[i]) / geometry.h[i]
+        L[L_INDEX["L12"]] = (v[i + 1] - v[i]) / h[i]
+        L[L_INDEX["L22"]] = L22[i]
         L = ca.vertcat(*L)
-        rates.append(rec.rhs_expr(x, L, ps))
-        T12.append(rec.stress_expr(x, ps)[k12])
-        if massless:
-            T12_rate.append(rec.stress_rate_expr(x, L, ps)[k12])
-        dissipation += geometry.h[i] * rec.energetics_expr(x, L, ps)[energetics.index("dissipation")]
+        if held:
+            # every function of L on the cell's branch of D.I: its affine extension in c = -L22 = -D.I
+            # along I with D' kept, smooth and exact on the branch, so that IDAS never meets the kink
+            c = -L22[i]
+            L0 = L + c / 3 * I3                                  # D.I = 0
+            Ls = L0 - sigma[i] / 3 * I3                          # c = sigma
+
+            def of_L(fun, x=x, c=c, L0=L0, Ls=Ls, s=sigma[i]):
+                at0 = fun(x, L0, ps)
+                return at0 + c * s * (fun(x, Ls, ps) - at0)
+        else:
+            def of_L(fun, x=x, L=L):
+                return fun(x, L, ps)
+        rates.append(of_L(rec.rhs_expr))
+        T = rec.stress_expr(x, ps)
+        T12.append(T[k12])
+        if massless or held:
+            rate = of_L(rec.stress_rate_expr)
+            T12_rate.append(rate[k12])
+            if held:
+                holds.append(rate[k22] + alpha * (T[k22] - targets[i]))
+        dissipation += h[i] * of_L(rec.energetics_expr)[energetics.index("dissipation")]
     M, g = geometry.M, geometry.g_along
     accel = node_balance(T12, M, geometry.M_inertia, g, inertial)
     alg = [a + alpha * b for a, b in zip(node_balance(T12_rate, np.zeros_like(M), geometry.M_inertia, 0.0, massless),
-                                         node_balance(T12, M, geometry.M_inertia, g, massless))]
+                                         node_balance(T12, M, geometry.M_inertia, g, massless))] + holds
     work = g * sum(M[j] * v[j] for j in range(1, n + 1))
     if prescribed:
         work += (T12[n - 1] - M[n] * g) * v[n]   # the traction that keeps the top at v_N
-    ode = ca.vertcat(*rates, *accel, v[n], dissipation, work)
+    if held:                                     # the weights' work as the nodes rise: y_j' = sum_{i<j} h_i L22_i
+        rise = 0
+        for j in range(1, n + 1):
+            rise += h[j - 1] * L22[j - 1]
+            work -= geometry.g_normal * geometry.M_load[j] * rise
+    ode = ca.vertcat(*rates, *[J[i] * L22[i] for i in range(n_J)], *accel, v[n], dissipation, work)
     ode_tau, alg = delta * ode, ca.vertcat(*alg)
-    p_full = ca.vertcat(ps, delta)
+    p_full = ca.vertcat(ps, delta, sigma)
     if externals is None:
         dae = {"x": ys, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
-        if massless:
+        if n_alg:
             dae.update(z=ws, alg=on_sx_graph(model, rec, alg))
     else:
-        dae = oracle("layer_ode", rec, tau, ys, p_full, ode_tau, *((ws, alg) if massless else ()))
+        dae = oracle("layer_ode", rec, tau, ys, p_full, ode_tau, *((ws, alg) if n_alg else ()))
     grid = np.arange(1, n_out + 1) / n_out
-    integ = ca.integrator("layer", "idas" if massless else "cvodes", dae, 0.0, grid, options)
+    if n_alg:
+        # the algebraic states off IDAS's error test, as drivers.mixed has them; IDAS's solve for them
+        # at each call's start (its derivatives start at 0) aimed at a first time of 1e-6 of the call,
+        # not at its end, where on a long call it stalls (IDA_LINESEARCH_FAIL)
+        options = dict(options, suppress_algebraic=True, first_time=FIRST_TIME)
+    integ = ca.integrator("layer", "idas" if n_alg else "cvodes", dae, 0.0, grid, options)
     return LayerODE(n, nx, n_diff, tuple(slot[j] for j in nodes), float(layer.v) if prescribed else None, integ,
-                    offset, n_out)
+                    offset, n_out, held, n_alg, geometry.h.copy(), targets, alpha, model)

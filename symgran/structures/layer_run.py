@@ -73,9 +73,6 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     [[step]] tables).  The whole is cut into about ``profile_samples`` chunks of equal duration (at
     least one per step), each with ``ceil(samples / profile_samples)`` outputs of one integrator.
     """
-    why = layer.unavailable()
-    if why is not None:
-        raise LayerError(f"{layer.source}: {why}")
     steps = [(steps, "")] if isinstance(steps, (int, float)) else [(d, str(label)) for d, label in steps]
     for k, (duration, label) in enumerate(steps):
         if isinstance(duration, bool) or not (isinstance(duration, (int, float)) and math.isfinite(duration)
@@ -88,20 +85,29 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     X0 = np.tile(x0, (n, 1))
     if layer.start == "rest" and model.layout.tensor is not None:      # at rest: no elastic distortion
         X0[:, model.layout.tensor_slice] = model.layout.reference()[model.layout.tensor_slice]
+    X0, geometry = _start(model, layer, X0, P)
     rho0 = np.asarray(model.numpy.density(X0, P), dtype=float).reshape(n)
-    geometry = LayerGeometry.of(layer, rho0)
     total = sum(d for d, _ in steps)
     per_chunk = max(1, math.ceil(samples / layer.profile_samples))
     # the sparse LU (csparse): the Jacobian is block-banded, and a dense one costs twice as much at 16 cells
     options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "linear_solver": "csparse",
                "disable_internal_warnings": True, "show_eval_warnings": False}
-    system = layer_ode(model, layer, geometry, externals_for(model, graph), per_chunk, options)
+    held = layer.vertical == "held"
+    # held heights: one output per call, each cell's branch checked at every output (``_held_output``)
+    system = layer_ode(model, layer, geometry, externals_for(model, graph), 1 if held else per_chunk, options)
+    sigma = np.ones(n if held else 0)            # each cell's branch of D.I: +1 compaction, -1 dilation
     v0 = layer.start_rate() * geometry.node_heights()
     if layer.top == "block" and layer.udot0 is not None:
         v0[-1] = layer.udot0
     if layer.top == "velocity":
         v0[-1] = layer.v
     z = system.state(X0, v0)
+    if held:      # each cell on the branch its hold wants, its freed rate solved there
+        sigma = np.where(_wanted_rate(system, z, P, sigma) < 0, -1.0, 1.0)
+        try:
+            z = _freed_on_branch(system, z, P, sigma, range(n))
+        except RuntimeError as exc:
+            raise LayerError(f"{layer.source}: at the start: {exc}") from exc
     run = _Rows(model, layer, geometry, system, P, z)
     t_a = 0.0
     for k, (duration, label) in enumerate(steps):
@@ -110,21 +116,28 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
         named = f"step {k + 1}{f' ({label})' if label else ''}"
         for c in range(chunks):
             start = t_a + c * dt
-            try:
-                rows = system.run(run.z, np.concatenate([P, [dt]]))
-            except RuntimeError as exc:
-                raise LayerRunError(f"{layer.source}: {named}: the integration failed after t = {start!r} s: "
-                                    f"{said(exc)}", run.result()) from exc
             t = start + dt * np.arange(1, per_chunk + 1) / per_chunk
-            bad = _violation(model, system, rows, rho0, P)
-            if bad is not None:
-                j, cell, what = bad
-                run.add(t[:j], rows[:j], k, profile=False)
-                state = system.cells(rows[j])[cell].tolist()
-                raise LayerRunError(f"{layer.source}: {named}: cell {cell + 1}: {what} at t = {float(t[j])!r} s, "
-                                    f"state {state}; the integrator no longer holds the state (a tighter rtol may)",
-                                    run.result())
-            run.add(t, rows, k)
+            # held heights: output by output (each cell's branch checked at each); else the chunk at once
+            for lo, hi in ([(j, j + 1) for j in range(per_chunk)] if held else [(0, per_chunk)]):
+                reached = start + dt * lo / per_chunk
+                try:
+                    if held:
+                        row, sigma = _held_output(system, run.z, P, sigma, dt / per_chunk)
+                        rows = row[None]
+                    else:
+                        rows = system.run(run.z, np.concatenate([P, [dt]]))
+                except RuntimeError as exc:
+                    raise LayerRunError(f"{layer.source}: {named}: the integration failed after t = {reached!r} s: "
+                                        f"{said(exc)}", run.result()) from exc
+                bad = _violation(model, system, rows, rho0, P)
+                if bad is not None:
+                    j, cell, what = bad
+                    run.add(t[lo:lo + j], rows[:j], k, profile=False)
+                    state = system.cells(rows[j])[cell].tolist()
+                    raise LayerRunError(f"{layer.source}: {named}: cell {cell + 1}: {what} at t = {float(t[lo + j])!r} "
+                                        f"s, state {state}; the integrator no longer holds the state (a tighter rtol "
+                                        f"may)", run.result())
+                run.add(t[lo:hi], rows, k, profile=hi == per_chunk)
         t_a += duration
     return run.result()
 
@@ -151,6 +164,156 @@ class _Rows:
                        np.concatenate(self.Z), np.concatenate(self.S), np.array(self.profile_rows))
 
 
+BRANCH_TOL = 1e-9          # 1/s: a cell leaves its branch of D.I when sigma (-L22) < -BRANCH_TOL
+BISECTIONS = 20            # halvings of an output interval to place a branch switch (to 1e-6 of it)
+MAX_SWITCHES = 64           # branch switches within one output interval
+
+
+def _held_output(system, z, P, sigma, dt):
+    """The row ``dt`` after ``z`` with each cell on its branch of D.I, and the branches there.
+
+    A cell whose hold wants the other branch at the interval's end (``_left``) is switched where
+    that began, found by bisection (to dt / 2**BISECTIONS); every other cell runs on.  On the kink
+    itself (steady flow: c = 0) the cells stay where they are: both branches are exact there, so
+    nothing chatters."""
+    sigma = sigma.copy()
+    t, row = 0.0, z
+
+    def run(duration):
+        return system.run(row, np.concatenate([P, [duration], sigma]))[-1]
+    for _ in range(MAX_SWITCHES):
+        end = run(dt - t)
+        if not np.any(_left(system, end, sigma, P)):
+            return end, sigma
+        lo, hi = 0.0, dt - t
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if np.any(_left(system, run(mid), sigma, P)):
+                hi = mid
+            else:
+                lo = mid
+        at = run(hi)
+        switched = _left(system, at, sigma, P)
+        sigma[switched] *= -1
+        # the switched cells' freed rates solved on their new branches, one cell at a time (each L22
+        # enters its own cell's hold only): IDAS's own solve at the next call starts from them
+        row = _freed_on_branch(system, at, P, sigma, np.flatnonzero(switched))
+        t += hi
+    raise RuntimeError(f"the cells switched branch of D.I more than {MAX_SWITCHES} times within one output "
+                       f"interval of {dt!r} s")
+
+
+def _freed_on_branch(system, row, P, sigma, cells):
+    """``row`` with the freed rate L22 of each of ``cells`` solved on its branch sigma: the cell's
+    hold  F(L0) + c sigma (F(Ls) - F(L0)) + alpha (T22 - target) = 0  in c = -L22 (``layer_ode``),
+    by Brent's method between c = 0 and the first of sigma * 1e-12, 1e-11, ... that brackets it."""
+    from scipy.optimize import brentq
+    model = system.model
+    k22 = list(model.stress_names).index("T22")
+    X, v, h = system.cells(row), system.velocities(row), system.heights(row)
+    row = row.copy()
+    for i in cells:
+        x, s = X[i], sigma[i]
+        L12 = (v[i + 1] - v[i]) / h[i]
+        hold = system.alpha * (float(np.asarray(model.numpy.stress(x, P))[k22]) - system.targets[i])
+
+        def residual(c):
+            L0 = np.zeros(9)
+            L0[L_INDEX["L12"]] = L12
+            L0[[0, 4, 8]] = c / 3
+            L0[L_INDEX["L22"]] -= c
+            Ls = L0.copy()
+            Ls[[0, 4, 8]] -= s / 3
+            F0, Fs = (float(np.asarray(model.numpy.stress_rate(x, L, P))[k22]) for L in (L0, Ls))
+            return F0 + c * s * (Fs - F0) + hold
+        r0 = residual(0.0)
+        for exponent in range(-12, 3):
+            end = s * 10.0 ** exponent
+            if r0 == 0 or np.sign(residual(end)) != np.sign(r0):
+                break
+        else:
+            raise RuntimeError(f"cell {i + 1}: no freed rate L22 holds T22 on the branch of D.I it entered "
+                               f"({'compaction' if s > 0 else 'dilation'})")
+        c = 0.0 if r0 == 0 else brentq(residual, 0.0, end, xtol=1e-300, rtol=4 * np.finfo(float).eps)
+        row[system.size - system.n_cells + i] = -c
+    return row
+
+
+def _left(system, row, sigma, P):
+    """The cells whose hold wants the other branch of D.I: at D.I = 0 their T22 would move away from
+    its target faster than BRANCH_TOL of freed rate can correct (``_wanted_rate``)."""
+    return sigma * _wanted_rate(system, row, P, sigma) < -BRANCH_TOL
+
+
+def _wanted_rate(system, row, P, sigma):
+    """Each cell's freed rate c = -D.I as its hold asks for it at D.I = 0, to first order: the hold's
+    residual r0 there (the T22 rate and its drift term) over its slope on the cell's branch.  Its
+    sign is the branch the cell belongs on; read from the generated stress rate, not from IDAS's
+    algebraic states, which are off its error test and so not accurate to the sign of a small c."""
+    model = system.model
+    k22 = list(model.stress_names).index("T22")
+    X, v, h = system.cells(row), system.velocities(row), system.heights(row)
+    L0 = np.zeros((system.n_cells, 9))
+    L0[:, L_INDEX["L12"]] = (v[1:] - v[:-1]) / h
+    Ls = L0.copy()
+    Ls[:, [0, 4, 8]] -= sigma[:, None] / 3
+    T22 = np.asarray(model.numpy.stress(X, P))[:, k22]
+    F0 = np.asarray(model.numpy.stress_rate(X, L0, P))[:, k22]
+    Fs = np.asarray(model.numpy.stress_rate(X, Ls, P))[:, k22]
+    r0 = F0 + system.alpha * (T22 - system.targets)
+    slope = np.abs(Fs - F0)
+    return np.where(slope > 0, r0 / np.where(slope > 0, slope, 1.0), 0.0)
+
+
+def _start(model, layer, X0, P):
+    """The cells' start and the layer's masses.  With ``vertical = "held"`` each cell's volumetric
+    scalar is solved for T22 at its overburden, which depends on the masses above: repeated until
+    the masses no longer change (to 1e-14)."""
+    rho0 = np.asarray(model.numpy.density(X0, P), dtype=float).reshape(layer.cells)
+    geometry = LayerGeometry.of(layer, rho0)
+    if layer.vertical != "held":
+        return X0, geometry
+    volumetric = model.layout.volumetric
+    if len(volumetric) != 1:
+        raise LayerError(f"{layer.source}: vertical = 'held' solves each cell's volumetric scalar for its "
+                         f"overburden; model {model.name!r} declares {len(volumetric)} volumetric scalars, not 1")
+    X = X0.copy()
+    k22 = list(model.stress_names).index("T22")
+    for _ in range(50):
+        for i, target in enumerate(geometry.overburden()):
+            X[i, volumetric[0]] = _solve_for(model, X[i], volumetric[0], k22, target, P, layer.source, i)
+        rho = np.asarray(model.numpy.density(X, P), dtype=float).reshape(layer.cells)
+        again = LayerGeometry.of(layer, rho)
+        if np.max(np.abs(again.dm - geometry.dm)) <= 1e-14 * np.max(again.dm):
+            return X, again
+        geometry = again
+    raise LayerError(f"{layer.source}: the cells' masses and their overburden did not settle in 50 rounds")
+
+
+def _solve_for(model, x, k, k22, target, P, source, cell):
+    """The value of state ``k`` at which the cell's T22 is ``target`` (the rest of x kept): bracketed
+    from the state's reference value outwards, then Brent's method."""
+    from scipy.optimize import brentq
+    group = next(g for g in model.layout.scalars if g["index"] == k)
+
+    def excess(value):
+        y = x.copy()
+        y[k] = value
+        return float(np.asarray(model.numpy.stress(y, P))[k22]) - target
+    lo = hi = float(group["reference"]) or 1.0
+    for _ in range(60):
+        if excess(hi) >= 0:
+            break
+        hi *= 1.5
+    for _ in range(60):
+        if excess(lo) <= 0:
+            break
+        lo *= 0.5
+    if not excess(lo) <= 0 <= excess(hi):
+        raise LayerError(f"{source}: cell {cell + 1}: no {group['name']} gives T22 = {target!r} Pa (its overburden)")
+    return brentq(excess, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+
+
 def _violation(model, system, rows, rho0, P):
     """(row, cell, what) of the first cell state in ``rows`` that breaks the model's invariants
     (the cells keep their height, so each keeps its density), else None."""
@@ -163,7 +326,7 @@ def _violation(model, system, rows, rho0, P):
         if j >= n * system.n_x:
             return k, n - 1, "a node velocity or the energy account that is not a finite real number"
         return k, j // system.n_x, "a state that is not a finite real number"
-    full = np.column_stack([X, np.ones(len(X))])
+    full = np.column_stack([X, system.J(rows).reshape(-1)])
     bad = state_violation(model, full, np.tile(rho0, len(rows)), P)
     if bad is None:
         return None
@@ -177,21 +340,24 @@ def _result(model, layer, geometry, system, P, t, Z, steps, at):
     v = system.velocities(Z)                             # (rows, N + 1)
     u, dissipated, work = system.tail(Z)
     rows, n = X.shape[0], system.n_cells
+    h = system.heights(Z)
     L = np.zeros((rows, n, 9))
-    L[:, :, L_INDEX["L12"]] = (v[:, 1:] - v[:, :-1]) / geometry.h
+    L[:, :, L_INDEX["L12"]] = (v[:, 1:] - v[:, :-1]) / h
+    L[:, :, L_INDEX["L22"]] = system.L22(Z)
     kinetic = 0.5 * np.sum(geometry.M_inertia * v ** 2, axis=1)
     energy = np.asarray(model.numpy.energy(X, P), dtype=float).reshape(rows, n)
-    stored = np.sum(energy * geometry.h, axis=1)
+    stored = np.sum(energy * h, axis=1)
     residual = kinetic + stored + dissipated - work - (kinetic[0] + stored[0])
-    series = {"t": t, "step": steps + 1.0, "h": np.full(rows, float(np.sum(geometry.h))), "v_top": v[:, -1]}
+    series = {"t": t, "step": steps + 1.0, "h": np.sum(h, axis=1), "v_top": v[:, -1]}
     if layer.top == "block":
         series.update(u=u, udot=v[:, -1])
     series.update(kinetic_energy=kinetic, stored_energy=stored, dissipated=dissipated, work=work,
                   energy_residual=residual)
     kernels = model.kernels()
     Xp, Lp = X[at].reshape(-1, system.n_x), L[at].reshape(-1, 9)
-    profiles = {"y": np.tile(geometry.node_heights()[:-1] + 0.5 * geometry.h, (len(at), 1)),
-                "v": 0.5 * (v[at, 1:] + v[at, :-1]), "L12": L[at][:, :, L_INDEX["L12"]]}
+    ha = h[at]
+    profiles = {"y": np.cumsum(ha, axis=1) - 0.5 * ha, "v": 0.5 * (v[at, 1:] + v[at, :-1]),
+                "L12": L[at][:, :, L_INDEX["L12"]], "L22": L[at][:, :, L_INDEX["L22"]]}
     shape = (len(at), n)
     for k, name in enumerate(model.state_names):
         profiles[name] = X[at][:, :, k]
@@ -201,4 +367,7 @@ def _result(model, layer, geometry, system, P, t, Z, steps, at):
     outputs = np.asarray(kernels.outputs(Xp, Lp, P))
     for k, name in enumerate(model.output_names):
         profiles.setdefault(name, outputs[:, k].reshape(shape))
+    energetics = np.asarray(kernels.energetics(Xp, Lp, P))
+    for k, name in enumerate(model.numpy.ENERGETICS_NAMES):
+        profiles.setdefault(name, energetics[:, k].reshape(shape))
     return LayerResult(layer, series, t[at], profiles)

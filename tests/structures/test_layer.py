@@ -9,6 +9,7 @@ import pytest
 
 from symgran.drivers.coupling import sliding_block
 from symgran.drivers.strain_path import StrainStep, constant, run_strain_path
+from symgran.paths import Constant
 from symgran.structures import Layer, LayerError, LayerRunError, run_layer
 from symgran.structures import layer_ode, layer_run
 
@@ -103,7 +104,7 @@ def test_profiles_are_the_cells_at_the_profile_times(model):
     y = r.profiles["y"]
     assert y.shape == (5, 8) and np.allclose(y[0], (np.arange(8) + 0.5) * H / 8)
     assert np.all(r.profiles["v"][0] == 0) and r.profiles["v"][-1, -1] > r.profiles["v"][-1, 0] > 0
-    for name in (*model.state_names, *model.stress_names, *model.output_names, "L12"):
+    for name in (*model.state_names, *model.stress_names, *model.output_names, "L12", "L22"):
         assert r.profiles[name].shape == (5, 8), name
     # the nodes from the centres, up from the bottom at rest: the top node is the series' v_top
     nodes = [0.0]
@@ -136,12 +137,9 @@ def test_a_bad_layer_is_refused_naming_the_quantity(change, words):
     assert words in str(info.value)
 
 
-def test_what_is_not_implemented_yet_says_so(model):
-    for layer, words in ((Layer(height=H, cells=4), "vertical = 'held'"),):
-        with pytest.raises(LayerError, match=words):
-            run_layer(model, layer, _at_rest(model), model.parameters(), 0.1)
-    with pytest.raises(LayerError, match="duration = -1"):
-        run_layer(model, _slope(4), _at_rest(model), model.parameters(), -1)
+def test_a_bad_duration_is_refused_naming_the_step(model):
+    with pytest.raises(LayerError, match=r"step 2 \(b\): duration = -1 s must be a finite number > 0"):
+        run_layer(model, _slope(4), _at_rest(model), model.parameters(), [(0.1, "a"), (-1, "b")])
 
 
 class _FailingAt:
@@ -233,3 +231,50 @@ def test_without_inertia_a_prescribed_top_shears_every_cell_alike(model):
     stored = s["stored_energy"][-1] - s["stored_energy"][0]
     assert s["work"][-1] == pytest.approx(s["dissipated"][-1] + stored, rel=1e-8) and s["work"][-1] > 0
     assert np.all(s["kinetic_energy"] == 0)
+
+
+# -- vertical = "held": each cell holds T22 at its overburden, its L22 freed -----------------------------
+
+def _held_slope(cells, **kw):
+    return Layer(height=H, cells=cells, slope_deg=22.0, vertical="held", top="free", **kw)
+
+
+def test_held_cells_start_at_their_overburden_and_keep_it_while_the_layer_flows(model):
+    """Released from rest: each cell's J_se solved for T22 = -g cos(theta) (mass above its centre),
+    then held there to 1e-8 of itself while the layer shears, dilates and keeps its energy account."""
+    P = model.parameters()
+    r = run_layer(model, _held_slope(4, profile_samples=10), _table5(model), P, 0.3, samples=30)
+    pf, s = r.profiles, r.series
+    rho = np.asarray(model.numpy.density(np.column_stack([pf[n][0] for n in model.state_names]), P))
+    dm = rho * H / 4                                                   # each cell's mass per area
+    above = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
+    assert np.allclose(pf["T22"][0], -9.81 * np.cos(np.radians(22.0)) * above, rtol=1e-12)
+    assert np.all(np.diff(pf["J_se"][0]) > 0)                          # deeper cells more compressed
+    assert np.max(np.abs(pf["T22"] / pf["T22"][0] - 1)) < 1e-8
+    assert s["v_top"][-1] > 0.05 and s["h"][-1] > H                     # it flows, and dilates
+    y, top = r.profiles["y"][-1], s["h"][np.argmin(np.abs(s["t"] - r.profile_times[-1]))]
+    assert y[-1] < top and np.all(np.diff(y) > 0)
+    assert _energy_error(s) < 1e-6 and np.min(pf["dissipation"]) >= 0
+
+
+def test_a_held_cell_under_a_moving_top_is_the_material_point_holding_t22(model, monkeypatch):
+    """One cell without inertia under a top moving at g0 H, T22 held: the mixed driver's point with
+    T22 held and L12 = g0 (drivers/mixed.py: its own branches of D.I).  They differ only in that the
+    cell's L12 = v / h follows its height (J - 1 = -0.9 %): J and phi_s agree to 1e-4.  Run without
+    branch switches, the cell keeps the compaction branch where it dilates and is 4 to 8 times as far."""
+    from symgran.paths import Hold, Path, Step, run_path
+
+    def both():
+        layer = Layer(height=H, cells=1, vertical="held", top="velocity", v=G0 * H, inertia=False,
+                      start={"gamma_dot": G0}, profile_samples=10)
+        r = run_layer(model, layer, _table5(model), model.parameters(), 1.0, samples=10, rtol=1e-9)
+        start = {n: float(r.profiles[n][0, 0]) for n in model.state_names}
+        point = run_path(Path(steps=[Step(1.0, L={"L12": Constant(G0)}, held={"T22": Hold()})], initial=start,
+                              samples=10), model=model).trajectory.columns
+        return (np.max(np.abs(r.series["h"] / H - point["J"])),
+                np.max(np.abs(r.profiles["phi_s"][:, 0] - point["phi_s"])))
+    dJ, dphi = both()
+    assert dJ < 2e-4 and dphi < 1.5e-4
+    monkeypatch.setattr(layer_run, "_left", lambda system, row, sigma, P: np.zeros(len(sigma), bool))
+    dJ, dphi = both()
+    assert dJ > 5e-4 and dphi > 3e-4
