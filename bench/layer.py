@@ -1,6 +1,6 @@
 """The layer's cost against its number of cells (issue 17): slope flow from rest on 22 degrees.
 
-    python bench/layer.py                 # 50, 100, 200, 400 cells, fixed and held heights
+    python bench/layer.py                 # 50 ... 400 cells with fixed heights, 5 ... 40 held
     python bench/layer.py --quick         # 4 and 8 cells: proves that it runs
 
 For each number of cells and each vertical condition it prints the wall time of the run, the
@@ -66,10 +66,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     model = Model("granular")
-    sizes = (4, 8) if args.quick else (50, 100, 200, 400)
+    sizes = {"fixed": (4, 8) if args.quick else (50, 100, 200, 400),
+             "held": (4, 8) if args.quick else (5, 10, 20, 40)}     # held heights cost far more per cell
     rows = []
     for vertical, duration in (("fixed", 0.1), ("held", 0.02)):
-        for n in sizes:
+        for n in sizes[vertical]:
             rows.append(cost(model, n, vertical, duration))
             r = rows[-1]
             print(f"{r['vertical']:>5} {r['cells']:>4} cells: {r['seconds']:8.2f} s, {r['steps']:>6} steps, "

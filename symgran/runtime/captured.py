@@ -26,6 +26,13 @@ class CapturedStderr:
         self._python = None
         self.text = ""
 
+    def close(self):
+        """Close the file (also when the object goes: no open file is left to the collector)."""
+        if not self._file.closed:
+            self._file.close()
+
+    __del__ = close
+
     def __enter__(self):
         sys.stderr.flush()
         self._file.seek(0)

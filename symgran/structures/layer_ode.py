@@ -20,7 +20,7 @@ of the two nodes beside it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -105,6 +105,7 @@ class LayerODE:
     targets: np.ndarray | None = None     # each cell's T22 with vertical = "held"
     alpha: float = DRIFT_RATE
     model: object = None
+    captured: CapturedStderr = field(default_factory=CapturedStderr, repr=False, compare=False)
 
     @property
     def size(self):
@@ -160,7 +161,7 @@ class LayerODE:
         integrator = self.integrator
         if self.n_alg:
             args["z0"] = row[self.n_diff:]
-        captured = CapturedStderr()         # IDAS writes its own warnings to stderr: they join its failure
+        captured = self.captured             # IDAS writes its own warnings to stderr: they join its failure
         try:
             with captured:
                 out = integrator(**args)

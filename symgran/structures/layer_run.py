@@ -65,9 +65,13 @@ class LayerResult:
 
 
 def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1e-12, graph="auto",
-              max_num_steps=200_000) -> LayerResult:
+              max_num_steps=200_000, start_profile=None) -> LayerResult:
     """The layer from every cell at state ``x0`` (the model's states) with parameters ``P``; with
 ``start = "rest"``, x0's unimodular tensor (an elastic distortion) is the identity.
+
+    ``start_profile``: (X, v) in place of ``layer.start``: each cell's state X (N, n_x) and the N + 1
+    node velocities v (the bottom's 0), e.g. a steady profile (``steady_profile``); with held
+    heights each cell's volumetric scalar is solved again for its overburden.
 
     ``steps``: a duration in s, or a sequence of (duration, label) run one after another (a path's
     [[step]] tables).  The whole is cut into about ``profile_samples`` chunks of equal duration (at
@@ -83,7 +87,12 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     x0 = np.asarray(x0, dtype=float)
     n = layer.cells
     X0 = np.tile(x0, (n, 1))
-    if layer.start == "rest" and model.layout.tensor is not None:      # at rest: no elastic distortion
+    if start_profile is not None:
+        X0, v_given = (np.array(a, dtype=float) for a in start_profile)
+        if X0.shape != (n, model.n_x) or v_given.shape != (n + 1,) or v_given[0] != 0:
+            raise LayerError(f"{layer.source}: start_profile must be the cells' states ({n}, {model.n_x}) and "
+                             f"the {n + 1} node velocities, the bottom's 0; got {X0.shape} and {v_given.shape}")
+    elif layer.start == "rest" and model.layout.tensor is not None:      # at rest: no elastic distortion
         X0[:, model.layout.tensor_slice] = model.layout.reference()[model.layout.tensor_slice]
     X0, geometry = _start(model, layer, X0, P)
     rho0 = np.asarray(model.numpy.density(X0, P), dtype=float).reshape(n)
@@ -96,7 +105,7 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     # held heights: one output per call, each cell's branch checked at every output (``_held_output``)
     system = layer_ode(model, layer, geometry, externals_for(model, graph), 1 if held else per_chunk, options)
     sigma = np.ones(n if held else 0)            # each cell's branch of D.I: +1 compaction, -1 dilation
-    v0 = layer.start_rate() * geometry.node_heights()
+    v0 = layer.start_rate() * geometry.node_heights() if start_profile is None else v_given
     if layer.top == "block" and layer.udot0 is not None:
         v0[-1] = layer.udot0
     if layer.top == "velocity":

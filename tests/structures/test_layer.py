@@ -278,3 +278,16 @@ def test_a_held_cell_under_a_moving_top_is_the_material_point_holding_t22(model,
     monkeypatch.setattr(layer_run, "_left", lambda system, row, sigma, P: np.zeros(len(sigma), bool))
     dJ, dphi = both()
     assert dJ > 5e-4 and dphi > 3e-4
+
+
+def test_a_given_start_profile_is_the_start_it_describes(model):
+    """A uniform shear rate given as a profile (the cells' states and the node velocities) runs as
+    start = {gamma_dot = g0}; a profile of the wrong shape is refused in words."""
+    P, x0 = model.parameters(), _table5(model)
+    layer = _slope(4, start={"gamma_dot": G0}, profile_samples=2)
+    a = run_layer(model, layer, x0, P, 0.05, samples=4).series
+    v = G0 * np.linspace(0.0, H, 5)
+    b = run_layer(model, layer, x0, P, 0.05, samples=4, start_profile=(np.tile(x0, (4, 1)), v)).series
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    with pytest.raises(LayerError, match=r"start_profile must be the cells' states \(4, 8\) and the 5 node"):
+        run_layer(model, layer, x0, P, 0.05, start_profile=(np.tile(x0, (3, 1)), v))

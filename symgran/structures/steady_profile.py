@@ -1,0 +1,85 @@
+"""The steady flow down a slope, semi-analytically, from the generated functions (issue 17).
+
+In steady flow every point of the layer is in steady simple shear: L = gamma_dot e1 (x) e2, the
+model's rates f(x, L) = 0, with the stresses its depth sets.  At mass depth m (mass per area above
+it), the weight above gives  -T22 = g cos(theta) m  and  T12 = g sin(theta) m.  Each depth's state
+and shear rate are solved from the generated rhs and stress, then the heights follow from
+dx2 = dm / rho and the velocity from dv = gamma_dot dx2, up from the bottom at rest.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..drivers.coupling import L_INDEX
+
+__all__ = ["steady_shear_state", "steady_slope_profile"]
+
+CONTINUATION = 8            # steps from the guess's stresses to the bottom's
+
+
+def steady_shear_state(model, P, T22, T12, x_guess, rate_guess):
+    """(x, gamma_dot): the model's state in steady simple shear at rate gamma_dot > 0 with stresses
+    T22 and T12, by least squares on the rates, the stress targets and the tensor's det = 1
+    (Levenberg-Marquardt from the guess; every residual at the solution must be below 1e-8)."""
+    from scipy.optimize import least_squares
+    k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
+    scale = max(abs(T22), abs(T12), 1e-300)
+    layout = model.layout
+
+    def residuals(z):
+        x, rate = z[:-1], np.exp(np.clip(z[-1], -300.0, 300.0))     # log rate: LM may try far values
+        L = np.zeros(9)
+        L[L_INDEX["L12"]] = rate
+        f = np.asarray(model.numpy.rhs(x, L, P)) / rate                  # per unit of shear
+        T = np.asarray(model.numpy.stress(x, P))
+        return np.concatenate([f, layout.det_defect(x), [(T[k22] - T22) / scale, (T[k12] - T12) / scale]])
+    z0 = np.concatenate([np.asarray(x_guess, dtype=float), [np.log(rate_guess)]])
+    sol = least_squares(residuals, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000)
+    worst = float(np.max(np.abs(residuals(sol.x))))
+    if not worst < 1e-8:
+        raise ValueError(f"no steady simple shear found at T22 = {T22!r} Pa, T12 = {T12!r} Pa: the residuals "
+                         f"stay at {worst:.3g}")
+    return sol.x[:-1], float(np.exp(sol.x[-1]))
+
+
+def steady_slope_profile(model, P, slope_deg, gravity, mass, depths, x_guess, rate_guess, points=400):
+    """The steady profile of a layer of ``mass`` per area on a slope, at the mass depths ``depths``
+    (from the top): a dict of ``y`` (height above the bottom), ``v``, ``gamma_dot`` and each state.
+    ``x_guess`` and ``rate_guess``: a state in steady simple shear and its rate (at any pressure).
+
+    The states are solved on ``points`` depths from the shallowest of ``depths`` to the bottom,
+    graded towards the top, where the pressure vanishes; the heights and velocities are integrated by the trapezoidal rule
+    in m, up from the bottom, where v = 0."""
+    theta = np.radians(slope_deg)
+    top = float(np.min(depths))             # above it the pressure goes to 0; no height below it needs it
+    grid = top + (mass - top) * np.linspace(0.0, 1.0, points + 1) ** 2   # finer near the top
+    grid = np.unique(np.concatenate([grid, np.asarray(depths, dtype=float)]))
+    X, rates = [], []
+    x, rate = np.asarray(x_guess, dtype=float), float(rate_guess)
+    # to the bottom's T22 from the guess's own, in steps, at the slope's stress ratio: a guess at another
+    # pressure is outside Levenberg-Marquardt's reach (the guess: a state in steady shear)
+    T22_guess = float(np.asarray(model.numpy.stress(x, P))[list(model.stress_names).index("T22")])
+    for s in np.linspace(0.0, 1.0, CONTINUATION + 1)[1:]:
+        T22 = (1 - s) * T22_guess - s * gravity * np.cos(theta) * mass
+        x, rate = steady_shear_state(model, P, T22, -np.tan(theta) * T22, x, rate)
+    x_guess, rate_guess = x, rate
+    for m in grid[::-1]:          # from the bottom up, each from the state below it, else from the guess
+        T22, T12 = -gravity * np.cos(theta) * m, gravity * np.sin(theta) * m
+        try:
+            x, rate = steady_shear_state(model, P, T22, T12, x, rate)
+        except ValueError:
+            x, rate = steady_shear_state(model, P, T22, T12, x_guess, rate_guess)
+        X.append(x)
+        rates.append(rate)
+    X, rates, m = np.array(X[::-1]), np.array(rates[::-1]), grid
+    rho = np.asarray(model.numpy.density(X, P), dtype=float)
+    # up from the bottom (m = mass): y(m) = integral of dm' / rho, v(m) = integral of gamma_dot dm' / rho
+    # over m' from m to the bottom
+    seg_y = np.diff(m) * 0.5 * (1 / rho[1:] + 1 / rho[:-1])
+    seg_v = np.diff(m) * 0.5 * (rates[1:] / rho[1:] + rates[:-1] / rho[:-1])
+    y = np.concatenate([np.cumsum(seg_y[::-1])[::-1], [0.0]])
+    v = np.concatenate([np.cumsum(seg_v[::-1])[::-1], [0.0]])
+    out = {"m": m, "y": y, "v": v, "gamma_dot": rates}
+    out.update({name: X[:, k] for k, name in enumerate(model.state_names)})
+    at = np.searchsorted(m, depths)
+    return {k: np.asarray(a)[at] for k, a in out.items()}

@@ -1,0 +1,83 @@
+"""The steady flow down a slope (issue 17): the semi-analytic profile from the generated functions,
+its Bagnold limit, and the held layer released from rest reaching it."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from symgran.structures import Layer, run_layer
+from symgran.structures.steady_profile import steady_shear_state, steady_slope_profile
+
+H, CELLS, SLOPE, G = 0.05, 20, 22.0, 9.81
+
+
+def _table5(model):
+    return np.array(model.numpy.NAMED_STATES["table5"]["x"])
+
+
+def _profile(model, P, x0):
+    """At the centres of 20 cells of equal mass per area (from the bottom), as a layer of x0's
+    density and height H has them."""
+    mass = float(model.numpy.density(x0, P)) * H
+    depth = (np.arange(CELLS)[::-1] + 0.5) * mass / CELLS
+    return depth, steady_slope_profile(model, P, SLOPE, G, mass, depth, x0, 0.758618, points=150)
+
+
+def _I(model, P, prof):
+    X = np.column_stack([prof[n] for n in model.state_names])
+    L = np.zeros((len(X), 9))
+    L[:, 1] = prof["gamma_dot"]
+    return np.asarray(model.numpy.outputs(X, L, P))[:, list(model.output_names).index("I")]
+
+
+def test_a_steady_shear_state_meets_its_stresses_and_stays(model):
+    P = model.parameters()
+    x, rate = steady_shear_state(model, P, -500.0, 500.0 * np.tan(np.radians(SLOPE)), _table5(model), 1.0)
+    L = np.zeros(9)
+    L[1] = rate
+    T = np.asarray(model.numpy.stress(x, P))
+    assert T[list(model.stress_names).index("T22")] == pytest.approx(-500.0, rel=1e-9)
+    assert np.max(np.abs(model.numpy.rhs(x, L, P))) < 1e-8 * rate and rate > 0
+    with pytest.raises(ValueError, match="no steady simple shear"):        # a stress ratio no flow reaches
+        steady_shear_state(model, P, -500.0, 5000.0, _table5(model), 1.0)
+
+
+def test_with_stiff_grains_and_no_kappa_floor_the_profile_is_bagnolds(model):
+    """G_s = 1e7 Pa and kappa_c = 1e-8: the elastic strains vanish, I is uniform, and
+    v(x2) = (2/3)(I/d) sqrt(g cos theta) [H^(3/2) - (H - x2)^(3/2)] to 1e-3."""
+    P = model.parameters(G_s=1e7, kappa_c=1e-8)
+    depth, prof = _profile(model, P, _table5(model))
+    I = _I(model, P, prof)
+    assert (I.max() - I.min()) / I.mean() < 1e-3
+    rho = np.asarray(model.numpy.density(np.column_stack([prof[n] for n in model.state_names]), P))
+    surface = prof["y"][-1] + depth[-1] / rho[-1]
+    d = P[model.parameter_names.index("d")]
+    bagnold = (2 / 3) * (I.mean() / d) * np.sqrt(G * np.cos(np.radians(SLOPE))) * (
+        surface ** 1.5 - (surface - prof["y"]) ** 1.5)
+    assert np.max(np.abs(prof["v"] - bagnold)) < 1e-3 * prof["v"].max()
+
+
+def test_with_table4_the_inertial_number_varies_over_the_depth(model):
+    """Not Bagnold's profile: the stress ratio at a given I depends on the pressure through kappa (51)."""
+    P = model.parameters()
+    _, prof = _profile(model, P, _table5(model))
+    I = _I(model, P, prof)
+    assert 0.05 < (I.max() - I.min()) / I.mean() < 0.5
+    assert np.all(np.diff(prof["v"]) > 0) and np.all(np.diff(prof["y"]) > 0)
+
+
+@pytest.mark.slow
+def test_a_held_layer_released_from_rest_reaches_the_steady_profile(model):
+    """20 held cells from rest on 22 degrees: after 1 s of flow their centre velocities are the
+    semi-analytic profile's to 1 % of the top's (the top cells, which shear least, are the last to
+    settle)."""
+    P = model.parameters()
+    layer = Layer(height=H, cells=CELLS, slope_deg=SLOPE, vertical="held", top="free", profile_samples=5)
+    r = run_layer(model, layer, _table5(model), P, 1.0, samples=5)
+    X0 = np.column_stack([r.profiles[n][0] for n in model.state_names])
+    dm = np.asarray(model.numpy.density(X0, P)) * H / CELLS
+    depth = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
+    prof = steady_slope_profile(model, P, SLOPE, G, dm.sum(), depth, _table5(model), 0.758618, points=150)
+    v = r.profiles["v"][-1]
+    assert np.max(np.abs(v - prof["v"])) < 0.01 * prof["v"][-1]
+    assert np.max(np.abs(r.profiles["y"][-1] - prof["y"])) < 0.01 * H
