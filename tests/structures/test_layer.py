@@ -291,3 +291,12 @@ def test_a_given_start_profile_is_the_start_it_describes(model):
     assert all(np.array_equal(a[k], b[k]) for k in a)
     with pytest.raises(LayerError, match=r"start_profile must be the cells' states \(4, 8\) and the 5 node"):
         run_layer(model, layer, x0, P, 0.05, start_profile=(np.tile(x0, (3, 1)), v))
+
+
+def test_a_held_layer_in_equilibrium_on_a_level_bed_stays_at_rest(model):
+    """No slope: each cell at its overburden, no shear stress, nothing to move it."""
+    layer = Layer(height=H, cells=6, slope_deg=0.0, vertical="held", top="free", profile_samples=4)
+    r = run_layer(model, layer, _table5(model), model.parameters(), 0.5, samples=8)
+    assert np.max(np.abs(r.series["v_top"])) < 1e-12 and np.max(np.abs(r.profiles["L12"])) < 1e-9
+    assert np.max(np.abs(r.profiles["T22"] / r.profiles["T22"][0] - 1)) < 1e-9
+    assert np.max(np.abs(r.series["h"] / H - 1)) < 1e-9

@@ -62,7 +62,7 @@ def test_with_table4_the_inertial_number_varies_over_the_depth(model):
     P = model.parameters()
     _, prof = _profile(model, P, _table5(model))
     I = _I(model, P, prof)
-    assert 0.05 < (I.max() - I.min()) / I.mean() < 0.5
+    assert 0.08 < (I.max() - I.min()) / I.mean() < 0.25          # 13 % between the cells' centres
     assert np.all(np.diff(prof["v"]) > 0) and np.all(np.diff(prof["y"]) > 0)
 
 
