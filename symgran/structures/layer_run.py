@@ -194,14 +194,14 @@ def _held_output(system, z, P, sigma, dt):
         end = run(dt - t)
         if not np.any(_left(system, end, sigma, P)):
             return end, sigma
-        lo, hi = 0.0, dt - t
+        lo, hi, at = 0.0, dt - t, end
         for _ in range(BISECTIONS):
             mid = 0.5 * (lo + hi)
-            if np.any(_left(system, run(mid), sigma, P)):
-                hi = mid
+            r = run(mid)
+            if np.any(_left(system, r, sigma, P)):
+                hi, at = mid, r
             else:
                 lo = mid
-        at = run(hi)
         switched = _left(system, at, sigma, P)
         sigma[switched] *= -1
         # the switched cells' freed rates solved on their new branches, one cell at a time (each L22
