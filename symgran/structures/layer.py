@@ -1,11 +1,12 @@
 """A layer of material points across its height, sheared in x1, with its own inertia (issue 17).
 
 The layer of initial height H lies on a plane inclined at theta, infinite in x1 and x3, with x2
-across it.  It is cut into ``cells`` of equal mass per area (mass coordinates), each one
-material point of the model; the horizontal velocity v1 lives on the cells' faces (nodes), the
-bottom node held at rest (no slip).  In cell i, L12 = (v_{i+1} - v_i)/h_i, the project's
-L_ij = dv_i/dx_j, and every other component of L is 0 (``vertical = "fixed"``: the cells keep
-their height, as Fig. 6's layer does).
+across it.  It is cut into ``cells`` of equal initial height, each of fixed mass per area (mass
+coordinates) and each one material point of the model; the horizontal velocity v1 lives on the
+cells' faces (nodes), the bottom node held at rest (no slip).  In cell i, L12 = (v_{i+1} - v_i)/h_i,
+the project's L_ij = dv_i/dx_j, and L11 = L33 = 0.  With ``vertical = "held"`` each cell's L22 is
+freed to hold T22 at the weight above its centre; with ``vertical = "fixed"`` L22 = 0 and the cells
+keep their height, as Fig. 6's layer does.
 
 The horizontal momentum balance rho Dv1/Dt = dT12/dx2 + rho g sin(theta), integrated over the
 mass M_j that a node carries (half of each cell beside it, and the block on top), is

@@ -1,9 +1,10 @@
 """The layer's ODE: every cell's model rates, the nodes' momentum balance and the energy account.
 
-States, in this order: the model's states of each cell (cell 0 at the bottom), the velocities of
-the nodes that move freely (1 ... N, or 1 ... N-1 when the top's velocity is prescribed), the top's
+States, in this order (``LayerODE``): the model's states of each cell (cell 0 at the bottom), with
+held heights each cell's height ratio J_i, the velocities of the nodes with inertia, the top's
 displacement u, the energy dissipated per area and the work done on the layer per area (by
-gravity and at the top).  With v_0 = 0 and the cells' fixed heights h_i (``vertical = "fixed"``):
+gravity and at the top); then the algebraic states of a DAE: the velocities of nodes without
+inertia, with held heights each cell's L22.  With v_0 = 0 and heights h_i:
 
     x_i' = f(x_i, L_i),   L_i = e1 (x) e2 (v_{i+1} - v_i)/h_i,
     M_j v_j' = T12_j - T12_{j-1} + M_j g sin(theta)       (T12_N: 0 free, and the block is in M_N),
