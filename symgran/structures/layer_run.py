@@ -174,7 +174,7 @@ class _Rows:
 
 
 BRANCH_TOL = 1e-9          # 1/s: a cell leaves its branch of D.I when sigma (-L22) < -BRANCH_TOL
-BISECTIONS = 20            # halvings of an output interval to place a branch switch (to 1e-6 of it)
+BISECTIONS = 12            # halvings of an output interval to place a branch switch (to 2.4e-4 of it)
 MAX_SWITCHES = 64           # branch switches within one output interval
 
 
