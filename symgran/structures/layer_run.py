@@ -67,7 +67,7 @@ class LayerResult:
 def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1e-12, graph="auto",
               max_num_steps=200_000, start_profile=None) -> LayerResult:
     """The layer from every cell at state ``x0`` (the model's states) with parameters ``P``; with
-``start = "rest"``, x0's unimodular tensor (an elastic distortion) is the identity.
+    ``start = "rest"``, x0's unimodular tensor (an elastic distortion) is the identity.
 
     ``start_profile``: (X, v) in place of ``layer.start``: each cell's state X (N, n_x) and the N + 1
     node velocities v (the bottom's 0), e.g. a steady profile (``steady_profile``); with held
