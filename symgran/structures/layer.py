@@ -54,6 +54,7 @@ class Layer:
     inertia: bool = True
     start: object = "rest"
     profile_samples: int = 50
+    map: str = "L12"            # the profile column of the figure's space-time map
     rho_b: float | None = None
     udot0: float | None = None
     weight: bool = False
@@ -78,6 +79,8 @@ class Layer:
         if isinstance(self.profile_samples, bool) or not isinstance(self.profile_samples, int) \
                 or self.profile_samples < 1:
             raise LayerError(f"{at}profile_samples = {self.profile_samples!r} must be a whole number >= 1")
+        if not isinstance(self.map, str):
+            raise LayerError(f"{at}map = {self.map!r} must be the name of a profile column")
         self.start_rate()                   # checks start
         given = {"rho_b": self.rho_b, "udot0": self.udot0, "v": self.v}
         needs = {"block": ("rho_b",), "velocity": ("v",), "free": ()}[self.top]

@@ -1,5 +1,5 @@
-"""One PNG per layer run: the velocity profiles at the profile times, a space-time map of the shear
-rate L12, and the energy account against time."""
+"""One PNG per layer run: the velocity profiles at the profile times, a space-time map of one
+profile column (``layer.map``, by default the shear rate L12), and the energy account."""
 from __future__ import annotations
 
 import numpy as np
@@ -18,9 +18,10 @@ def plot_layer(result, png, title=""):
         a.plot(v[k], y[k], color=colours[k], lw=1)
     a.set(xlabel="v1 [m/s]", ylabel="height x2 [m]", title=f"profiles, t = 0 ... {float(times[-1]):.4g} s")
     extent = (float(times[0]), float(times[-1]), 0.0, float(result.series["h"][0]))
-    im = b.imshow(result.profiles["L12"].T, origin="lower", aspect="auto", extent=extent, interpolation="nearest")
-    f.colorbar(im, ax=b, label="L12 [1/s]")
-    b.set(xlabel="t [s]", ylabel="height x2 [m]", title="shear rate")
+    column = result.layer.map
+    im = b.imshow(result.profiles[column].T, origin="lower", aspect="auto", extent=extent, interpolation="nearest")
+    f.colorbar(im, ax=b, label=column)
+    b.set(xlabel="t [s]", ylabel="height x2 [m]", title=f"{column} over time and height")
     s = result.series
     for name in ("kinetic_energy", "stored_energy", "dissipated", "work"):
         c.plot(s["t"], s[name], label=name)

@@ -19,7 +19,7 @@ from ..runtime.csv_table import write_table
 from .layer import Layer, LayerError
 from .layer_ode import LayerGeometry, layer_ode
 
-__all__ = ["LayerResult", "LayerRunError", "SERIES", "run_layer"]
+__all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer"]
 
 #: the series' columns, in order (``u`` and ``udot`` only with a block on top)
 SERIES = ("t", "step", "h", "v_top", "u", "udot", "kinetic_energy", "stored_energy", "dissipated", "work",
@@ -77,6 +77,10 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     [[step]] tables).  The whole is cut into about ``profile_samples`` chunks of equal duration (at
     least one per step), each with ``ceil(samples / profile_samples)`` outputs of one integrator.
     """
+    columns = profile_columns(model)
+    if layer.map not in columns:
+        raise LayerError(f"{layer.source}: map = {layer.map!r} is not a profile column of model {model.name!r}; "
+                         f"its columns: {', '.join(columns)}")
     steps = [(steps, "")] if isinstance(steps, (int, float)) else [(d, str(label)) for d, label in steps]
     for k, (duration, label) in enumerate(steps):
         if isinstance(duration, bool) or not (isinstance(duration, (int, float)) and math.isfinite(duration)
@@ -321,6 +325,14 @@ def _solve_for(model, x, k, k22, target, P, source, cell):
     if not excess(lo) <= 0 <= excess(hi):
         raise LayerError(f"{source}: cell {cell + 1}: no {group['name']} gives T22 = {target!r} Pa (its overburden)")
     return brentq(excess, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+
+
+def profile_columns(model):
+    """The profile file's columns after t and cell, in order: y, v, L12, L22, then the model's states,
+    stresses, outputs and energetics (a name met twice kept where it is first)."""
+    names = ["y", "v", "L12", "L22", *model.state_names, *model.stress_names, *model.output_names,
+             *model.numpy.ENERGETICS_NAMES]
+    return list(dict.fromkeys(names))
 
 
 def _violation(model, system, rows, rho0, P):

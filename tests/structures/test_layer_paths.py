@@ -131,3 +131,14 @@ def test_the_figure_script_draws_both_blocks(tmp_path):
     rows = (tmp_path / "fig6_inertia.csv").read_text().splitlines()
     assert rows[0] == "t,Fig. 6 (no layer inertia),\"inertial layer, 3 cells\"" and len(rows) == 12
     assert (tmp_path / "fig6_inertia.png").stat().st_size > 0
+
+
+def test_the_figure_maps_the_column_the_layer_names_and_a_wrong_one_is_refused(tmp_path, capsys):
+    path = tmp_path / "slope.toml"
+    path.write_text(SLOPE.replace('vertical = "fixed"', 'vertical = "fixed"\nmap = "I"'))
+    assert main(["run", str(path), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "slope.png").stat().st_size > 0
+    path.write_text(SLOPE.replace('vertical = "fixed"', 'vertical = "fixed"\nmap = "nope"'))
+    assert main(["run", str(path), "--out", str(tmp_path / "bad"), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "map = 'nope' is not a profile column of model 'granular'; its columns: y, v, L12, L22, J_se" in err
