@@ -54,15 +54,18 @@ def zero_dilation(L):
     return L - ((L[..., 0] + L[..., 4] + L[..., 8]) / 3.0)[..., None] * I3
 
 
-def branch_slope(kern, x, L, P, sigma, h=1.0):
+def branch_slope(kern, x, L, P, sigma, h=1.0, function="rhs"):
     """(L0, f0, f1) for states x and velocity gradients L (batch-first, or one of each): L shifted
     to c = 0, the rates f there, and the slope of f in c on the branch sigma (+1 compaction, -1
     dilation), from f at c = sigma h.  On its branch f is affine in c (the module's docstring),
-    so there f(L) = f0 + c f1 exactly, and off it this is the branch's affine extension."""
+    so there f(L) = f0 + c f1 exactly, and off it this is the branch's affine extension.
+    ``function``: the kernel of L taken as f (``rhs``, or e.g. ``stress_rate``, affine likewise)."""
+    f = getattr(kern, function)
+    s = np.asarray(sigma, dtype=float)                   # one branch, or one per row of a batch
     L0 = zero_dilation(L)
-    f0 = np.asarray(kern.rhs(x, L0, P), dtype=float)
-    fs = np.asarray(kern.rhs(x, L0 - sigma * h / 3.0 * I3, P), dtype=float)
-    return L0, f0, (fs - f0) * (sigma / h)
+    f0 = np.asarray(f(x, L0, P), dtype=float)
+    fs = np.asarray(f(x, L0 - (s * h / 3.0)[..., None] * I3, P), dtype=float)
+    return L0, f0, (fs - f0) * (s / h)[..., None]
 
 
 def sym_direction(i, j):

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..drivers.coupling import L_INDEX
+from ..drivers.rates import branch_slope
 from ..drivers.strain_path import externals_for, state_violation
 from ..drivers.sundials import said
 from ..runtime.csv_table import write_table
@@ -46,10 +47,6 @@ class LayerResult:
     profiles: dict
     notes: list = field(default_factory=list)
 
-    def profile_columns(self):
-        """The profile file's columns after t and cell: y, v, L12, then the model's."""
-        return list(self.profiles)
-
     def write_series(self, path):
         """NAME.csv: one row per output time, the columns of ``SERIES`` that this layer has."""
         names = [c for c in SERIES if c in self.series]
@@ -58,7 +55,7 @@ class LayerResult:
     def write_profiles(self, path):
         """NAME_profiles.csv, long format: one row per profile time and cell (1 at the bottom)."""
         times, n = len(self.profile_times), self.layer.cells
-        names = self.profile_columns()
+        names = list(self.profiles)                      # in the order of ``profile_columns``
         table = np.column_stack([np.repeat(self.profile_times, n), np.tile(np.arange(1.0, n + 1), times)]
                                 + [np.asarray(self.profiles[c]).reshape(-1) for c in names])
         write_table(path, ["t", "cell"] + names, table)
@@ -218,8 +215,9 @@ def _held_output(system, z, P, sigma, dt):
 
 def _freed_on_branch(system, row, P, sigma, cells):
     """``row`` with the freed rate L22 of each of ``cells`` solved on its branch sigma: the cell's
-    hold  F(L0) + c sigma (F(Ls) - F(L0)) + alpha (T22 - target) = 0  in c = -L22 (``layer_ode``),
-    by Brent's method between c = 0 and the first of sigma * 1e-12, 1e-11, ... that brackets it."""
+    hold  F(L0) + c F1 + alpha (T22 - target) = 0  in c = -L22, F on the branch's affine extension
+    (``rates.branch_slope``, as ``layer_ode`` writes it), by Brent's method between c = 0 and the
+    first of sigma * 1e-12, 1e-11, ... that brackets it."""
     from scipy.optimize import brentq
     model = system.model
     k22 = list(model.stress_names).index("T22")
@@ -227,18 +225,13 @@ def _freed_on_branch(system, row, P, sigma, cells):
     row = row.copy()
     for i in cells:
         x, s = X[i], sigma[i]
-        L12 = (v[i + 1] - v[i]) / h[i]
         hold = system.alpha * (float(np.asarray(model.numpy.stress(x, P))[k22]) - system.targets[i])
 
         def residual(c):
-            L0 = np.zeros(9)
-            L0[L_INDEX["L12"]] = L12
-            L0[[0, 4, 8]] = c / 3
-            L0[L_INDEX["L22"]] -= c
-            Ls = L0.copy()
-            Ls[[0, 4, 8]] -= s / 3
-            F0, Fs = (float(np.asarray(model.numpy.stress_rate(x, L, P))[k22]) for L in (L0, Ls))
-            return F0 + c * s * (Fs - F0) + hold
+            L = np.zeros(9)
+            L[L_INDEX["L12"]], L[L_INDEX["L22"]] = (v[i + 1] - v[i]) / h[i], -c
+            _, F0, F1 = branch_slope(model.numpy, x, L, P, s, function="stress_rate")
+            return float(F0[k22] + c * F1[k22]) + hold
         r0 = residual(0.0)
         for exponent in range(-12, 3):
             end = s * 10.0 ** exponent
@@ -260,21 +253,18 @@ def _left(system, row, sigma, P):
 
 def _wanted_rate(system, row, P, sigma):
     """Each cell's freed rate c = -D.I as its hold asks for it at D.I = 0, to first order: the hold's
-    residual r0 there (the T22 rate and its drift term) over its slope on the cell's branch.  Its
-    sign is the branch the cell belongs on; read from the generated stress rate, not from IDAS's
-    algebraic states, which are off its error test and so not accurate to the sign of a small c."""
+    residual r0 there (the T22 rate and its drift term) over the size of its slope on the cell's
+    branch (``rates.branch_slope``).  Its sign is the branch the cell belongs on; read from the
+    generated stress rate, not from IDAS's algebraic states, which are off its error test and so
+    not accurate to the sign of a small c."""
     model = system.model
     k22 = list(model.stress_names).index("T22")
     X, v, h = system.cells(row), system.velocities(row), system.heights(row)
-    L0 = np.zeros((system.n_cells, 9))
-    L0[:, L_INDEX["L12"]] = (v[1:] - v[:-1]) / h
-    Ls = L0.copy()
-    Ls[:, [0, 4, 8]] -= sigma[:, None] / 3
-    T22 = np.asarray(model.numpy.stress(X, P))[:, k22]
-    F0 = np.asarray(model.numpy.stress_rate(X, L0, P))[:, k22]
-    Fs = np.asarray(model.numpy.stress_rate(X, Ls, P))[:, k22]
-    r0 = F0 + system.alpha * (T22 - system.targets)
-    slope = np.abs(Fs - F0)
+    L = np.zeros((system.n_cells, 9))
+    L[:, L_INDEX["L12"]] = (v[1:] - v[:-1]) / h
+    _, F0, F1 = branch_slope(model.numpy, X, L, P, sigma, function="stress_rate")
+    r0 = F0[:, k22] + system.alpha * (np.asarray(model.numpy.stress(X, P))[:, k22] - system.targets)
+    slope = np.abs(F1[:, k22])
     return np.where(slope > 0, r0 / np.where(slope > 0, slope, 1.0), 0.0)
 
 

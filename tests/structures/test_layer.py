@@ -282,13 +282,16 @@ def test_a_held_cell_under_a_moving_top_is_the_material_point_holding_t22(model,
 
 def test_a_given_start_profile_is_the_start_it_describes(model):
     """A uniform shear rate given as a profile (the cells' states and the node velocities) runs as
-    start = {gamma_dot = g0}; a profile of the wrong shape is refused in words."""
+    start = {gamma_dot = g0}, on a layer whose own start is rest (so the profile must replace it);
+    a profile of the wrong shape is refused in words."""
     P, x0 = model.parameters(), _table5(model)
     layer = _slope(4, start={"gamma_dot": G0}, profile_samples=2)
     a = run_layer(model, layer, x0, P, 0.05, samples=4).series
     v = G0 * np.linspace(0.0, H, 5)
-    b = run_layer(model, layer, x0, P, 0.05, samples=4, start_profile=(np.tile(x0, (4, 1)), v)).series
+    at_rest = _slope(4, profile_samples=2)
+    b = run_layer(model, at_rest, x0, P, 0.05, samples=4, start_profile=(np.tile(x0, (4, 1)), v)).series
     assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert not np.array_equal(run_layer(model, at_rest, x0, P, 0.05, samples=4).series["v_top"], b["v_top"])
     with pytest.raises(LayerError, match=r"start_profile must be the cells' states \(4, 8\) and the 5 node"):
         run_layer(model, layer, x0, P, 0.05, start_profile=(np.tile(x0, (3, 1)), v))
 
