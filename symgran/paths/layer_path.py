@@ -5,9 +5,9 @@ from ..runtime.model import Model
 from ..runtime.validate import InvalidInputError
 from ..structures.layer_run import LayerResult, run_layer
 from .runner import _parameters, initial_state
-from .spec import Path, PathSpecError
+from .spec import Path, PathSpecError, Repeat
 
-__all__ = ["run_layer_path"]
+__all__ = ["layer_steps", "run_layer_path"]
 
 
 def run_layer_path(path: Path, model: Model | None = None) -> LayerResult:
@@ -25,5 +25,19 @@ def run_layer_path(path: Path, model: Model | None = None) -> LayerResult:
     P = _parameters(model, path)
     x0 = initial_state(model, P, path.initial, path.source)
     kw = {} if path.rtol is None else {"rtol": path.rtol}
-    return run_layer(model, path.layer, x0, P, [(s.duration, s.label) for s in path.steps], samples=path.samples,
-                     atol=path.atol, **kw)
+    return run_layer(model, path.layer, x0, P, layer_steps(path.steps), samples=path.samples, atol=path.atol, **kw)
+
+
+def layer_steps(steps, cycles=""):
+    """(duration, label, until) of each step in turn, a repeat's steps once per cycle, each labelled
+    with its cycles ("shear, cycle 2")."""
+    out = []
+    for step in steps:
+        if isinstance(step, Repeat):
+            for c in range(step.count):
+                at = f"{step.label + ' ' if step.label else ''}cycle {c + 1}"
+                out += layer_steps(step.steps, f"{cycles}, {at}" if cycles else at)
+        else:
+            label = ", ".join(p for p in (step.label, cycles) if p)
+            out.append((step.duration, label, dict(step.until)))
+    return out

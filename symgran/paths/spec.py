@@ -43,6 +43,7 @@ from ..drivers.strain_path import csv_columns
 from ..runtime.validate import InvalidInputError
 from .expressions import ExpressionError, compile_expression
 from ..structures.layer import Layer
+from ..structures.layer_run import until_keys as layer_until_keys
 from .positions import Positions
 
 __all__ = ["PathSpecError", "Constant", "Ramp", "Table", "Expression", "Hold", "RampTo", "Rate", "Step", "Repeat",
@@ -447,9 +448,11 @@ class Path:
         if self.layer is not None:
             self._check_layer_steps()
         columns = None
+        if self.layer is not None:             # a layer's steps end on its series (structures.layer_run)
+            columns = tuple(k for k in layer_until_keys(self.layer) if k != "steady")
         if model is not None:
             self._check_initial_keys(model)
-            columns = until_columns(model)
+            columns = columns or until_columns(model)
         for n, step in enumerate(self.steps):
             w = self.where_of((n,), (step,))
             if isinstance(step, Repeat):
@@ -468,20 +471,28 @@ class Path:
                                 "\"block\" (with rho_b), not as [block]")
         if self.engine == "implicit":
             raise PathSpecError(f"{self.at(None, 'engine')}: a layer runs on engine casadi only")
-        for n, step in enumerate(self.steps):
-            w = self.where_of((n,), (step,))
+        def check(index, chain):
+            step, w = chain[-1], self.where_of(index, chain)
             if isinstance(step, Repeat):
-                raise PathSpecError(f"{w(None)}: a layer runs [[step]] tables one after another; repeats are not "
-                                    "available for a layer yet")
-            for what, keys in (("L", step.L), ("held", step.held), ("until", step.until), ("free", step.free)):
+                if step.until:
+                    raise PathSpecError(f"{w('until')}: until: a layer's repeat runs all its cycles; end a step "
+                                        "of it with the step's own until")
+                if step.samples is not None:
+                    raise PathSpecError(f"{w('samples')}: samples: a layer's outputs are set by the path's "
+                                        "samples and layer.profile_samples")
+                for k, inner in enumerate(step.steps):
+                    check((*index, k), (*chain, inner))
+                return
+            for what, keys in (("L", step.L), ("held", step.held), ("free", step.free)):
                 if keys:
-                    key = next(iter(keys)) if what != "until" else "until"
+                    key = next(iter(keys))
                     raise PathSpecError(f"{w(key)}: {key}: a layer sets each cell's L from its velocities; its "
-                                        "steps take duration and label only (until is not available for a "
-                                        "layer yet)")
+                                        "steps take duration, label and until only")
             if step.samples is not None:
                 raise PathSpecError(f"{w('samples')}: samples: a layer's outputs are set by the path's samples "
                                     "and layer.profile_samples")
+        for n, step in enumerate(self.steps):
+            check((n,), (step,))
 
     def _check_initial_keys(self, model):
         """[initial] names a named state or the model's states (and their aliases)."""

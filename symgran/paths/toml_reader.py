@@ -246,8 +246,11 @@ def parse_path(text: str, source: str = "<path>") -> Path:
             if key not in data["layer"]:
                 raise PathSpecError(f"{at}: [layer] needs {key}")
         named = f"{source}: layer"
+        table = dict(data["layer"])
+        if "v" in table and not isinstance(table["v"], (int, float)):       # a prescription, as of an L component
+            table["v"] = _prescription(table["v"], f"{_at(source, positions, 'layer', 'v')}: layer.v")
         try:
-            layer = Layer(**data["layer"], source=named)
+            layer = Layer(**table, source=named)
         except LayerError as exc:           # named at the line of the key it is about
             said = str(exc).removeprefix(named + ": ")
             key = said.split(" ", 1)[0].split(".", 1)[0]

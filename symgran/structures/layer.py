@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["Layer", "LayerError", "TOPS", "VERTICAL"]
+__all__ = ["Layer", "LayerError", "TOPS", "VERTICAL", "top_velocity"]
 
 TOPS = ("free", "block", "velocity")
 VERTICAL = ("held", "fixed")
@@ -41,8 +41,12 @@ class Layer:
 
     ``top``: ``"free"`` (T12 = 0 above the top cell), ``"block"`` (a block of ``rho_b`` kg/m^2
     that moves with the top, Section 5.5's, starting at ``udot0`` m/s: by default the start's own
-    top velocity) or ``"velocity"`` (the top moves at ``v`` m/s).  ``start``: ``"rest"``, or
-    ``{"gamma_dot": g}`` for a uniform shear rate g, the velocity growing linearly from the bottom.
+    top velocity) or ``"velocity"`` (the top moves at ``v`` m/s: a number, or a prescription of a
+    path's L components -- ``paths.Ramp``, ``Table``, ``Expression`` -- of the time t and of the
+    time since each step's start tau).  ``start``: ``"rest"``, or
+    ``{"gamma_dot": g}`` for a uniform shear rate g, the velocity growing linearly from the bottom,
+    or ``{"steady_slope_deg": a}`` for the steady flow down a slope of a degrees
+    (``steady_profile.steady_start`` from the start state, which must be in steady simple shear).
     """
 
     height: float
@@ -58,7 +62,7 @@ class Layer:
     rho_b: float | None = None
     udot0: float | None = None
     weight: bool = False
-    v: float | None = None
+    v: object = None            # a number, or an object with expr(t, t_step_start, step_duration)
     source: str = field(default="layer", compare=False)
 
     def __post_init__(self):
@@ -93,26 +97,52 @@ class Layer:
                                  f"{'block' if name != 'v' else 'velocity'} only, not top = {self.top!r}")
         if self.rho_b is not None:
             _positive(at, "rho_b", self.rho_b, "kg/m^2")
-        for name in ("udot0", "v"):
-            value = given[name]
-            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise LayerError(f"{at}{name} = {value!r} m/s must be a finite number")
+        if self.udot0 is not None and not (_number(self.udot0) and math.isfinite(self.udot0)):
+            raise LayerError(f"{at}udot0 = {self.udot0!r} m/s must be a finite number")
+        if self.v is not None and not (_number(self.v) and math.isfinite(self.v) or hasattr(self.v, "expr")):
+            raise LayerError(f"{at}v = {self.v!r} m/s must be a finite number or a prescription (as of an L "
+                             "component: a ramp, a table or an expression)")
         if self.weight and self.top != "block":
             raise LayerError(f"{at}weight = true applies to top = 'block' only")
         if self.weight and self.vertical != "held":
             raise LayerError(f"{at}weight = true loads the cells only with vertical = 'held'")
+
+    def top_pieces(self, duration):
+        """A step's pieces (a, b, v, own) between the breakpoints of the top's prescription ``v``
+        (a table's piece is a ramp whose clock starts at a: own = True; else the step's clock)."""
+        v = self.v
+        cuts = sorted({b for b in (v.breakpoints() if hasattr(v, "breakpoints") else ()) if 0 < b < duration})
+        edges = [0.0, *cuts, float(duration)]
+        own = hasattr(v, "piece")
+        return [(a, b, v.piece(a, b) if own else v, own) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
     def start_rate(self) -> float:
         """The uniform shear rate of the start (0 at rest)."""
         at = f"{self.source}: start"
         if self.start == "rest":
             return 0.0
+        if isinstance(self.start, dict) and set(self.start) == {"steady_slope_deg"}:
+            g = self.start["steady_slope_deg"]
+            if isinstance(g, (int, float)) and not isinstance(g, bool) and 0 < g < 90:
+                return 0.0               # the steady profile's velocities (``steady_profile.steady_start``)
+            raise LayerError(f"{at}.steady_slope_deg = {g!r} must be a number in (0, 90)")
         if isinstance(self.start, dict) and set(self.start) == {"gamma_dot"}:
             g = self.start["gamma_dot"]
             if isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g):
                 return float(g)
             raise LayerError(f"{at}.gamma_dot = {g!r} 1/s must be a finite number")
-        raise LayerError(f"{at} = {self.start!r} must be \"rest\" or {{gamma_dot = <1/s>}}")
+        raise LayerError(f"{at} = {self.start!r} must be \"rest\", {{gamma_dot = <1/s>}} or "
+                         f"{{steady_slope_deg = <degrees>}}")
+
+
+def top_velocity(v, t, t_start, duration):
+    """A prescribed top's velocity ``v`` (a number or a prescription) at time t of a clock that
+    began at t_start and runs ``duration`` (t may be a CasADi symbol)."""
+    return v.expr(t, t_start, duration) if hasattr(v, "expr") else float(v)
+
+
+def _number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _positive(at, name, value, unit):

@@ -10,8 +10,9 @@ inertia, with held heights each cell's L22.  With v_0 = 0 and heights h_i:
     M_j v_j' = T12_j - T12_{j-1} + M_j g sin(theta)       (T12_N: 0 free, and the block is in M_N),
     u' = v_N,   dissipated' = sum_i h_i D_i,   work' = g sin(theta) sum_j M_j v_j + t_top v_N,
 
-with t_top the traction that keeps a prescribed top moving at v_N (T12 of the top cell less its
-half cell's weight along the slope).  Summed by parts, sum_j v_j M_j v_j' = work' - sum_i h_i T:L_i,
+with t_top the traction that moves a prescribed top as prescribed (T12 of the top cell less its
+half cell's weight along the slope, plus its inertia M_N v_N').  A prescribed top's velocity is a
+state too, driven by the prescription's rate from its value at each piece's start.  Summed by parts, sum_j v_j M_j v_j' = work' - sum_i h_i T:L_i,
 and T:L = (rho Sigma)' + D per volume in each cell (the model's energetics): the discrete system
 keeps kinetic + stored + dissipated - work constant, to the integrator's error.
 
@@ -30,6 +31,7 @@ from ..drivers.compiled_ode import Recorder, on_sx_graph, oracle
 from ..drivers.coupling import L_INDEX
 from ..drivers.sundials import said
 from ..runtime.captured import CapturedStderr
+from .layer import top_velocity
 
 __all__ = ["DRIFT_RATE", "LayerGeometry", "LayerODE", "layer_ode", "node_balance"]
 
@@ -87,16 +89,17 @@ class LayerODE:
     """Where each quantity sits in a row, and the integrator over tau in [0, 1].
 
     A row is the integrator's states -- the cells' model states, with ``vertical = "held"`` the
-    cells' height ratios J_i = h_i / h_i(0), the velocities of the nodes with inertia, u,
-    dissipated, work -- then its algebraic states: the velocities of the nodes without inertia,
-    then with ``vertical = "held"`` each cell's freed L22.  ``slots[j - 1]``: where node j's
-    velocity sits in a row."""
+    cells' height ratios J_i = h_i / h_i(0), the velocities of the nodes with inertia, a
+    prescribed top's velocity, u, dissipated, work -- then its algebraic states: the velocities
+    of the nodes without inertia, then with ``vertical = "held"`` each cell's freed L22.
+    ``slots[j - 1]``: where node j's velocity sits in a row.  p = [P, delta, t0, the clock
+    (t_start, duration, v_start, v_end), sigma]: the model's parameters, the call's duration and start time, the clock of
+    the top's prescription and each held cell's branch (``parameters``)."""
 
     n_cells: int
     n_x: int                   # the model's states per cell
     n_diff: int                # the integrator's states
-    slots: tuple               # for the free nodes 1 ... n_v
-    v_top: float | None        # the prescribed top velocity (None: a state)
+    slots: tuple               # for the nodes 1 ... N
     integrator: object         # casadi.Function (x0 - offset, z0, p) -> xf - offset (, zf)
     offset: np.ndarray
     n_out: int
@@ -134,11 +137,16 @@ class LayerODE:
         return Z[..., self.size - self.n_cells:]
 
     def velocities(self, Z):
-        """All N + 1 node velocities (rows, N + 1), the bottom's 0 and a prescribed top's included."""
+        """All N + 1 node velocities (rows, N + 1), the bottom's 0 included."""
         v = Z[..., list(self.slots)]
-        zero = np.zeros(v.shape[:-1] + (1,))
-        parts = [zero, v] + ([np.full(v.shape[:-1] + (1,), self.v_top)] if self.v_top is not None else [])
-        return np.concatenate(parts, axis=-1)
+        return np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], axis=-1)
+
+    @staticmethod
+    def parameters(P, duration, t0=0.0, clock=(0.0, 1.0, 0.0, 0.0), sigma=()):
+        """p of a call of ``duration`` s from time t0, the top's prescription on ``clock`` (its start
+        and duration, and for a table's piece its values there), the held cells on their branches
+        ``sigma``."""
+        return np.concatenate([P, [duration, t0, *clock], sigma])
 
     def tail(self, Z):
         """(u, dissipated, work) of rows Z."""
@@ -152,7 +160,7 @@ class LayerODE:
         row[:n] = np.asarray(X, dtype=float).reshape(-1)
         if self.held:
             row[n:n + self.n_cells] = 1.0
-        row[list(self.slots)] = np.asarray(v_nodes, dtype=float)[1:1 + len(self.slots)]
+        row[list(self.slots)] = np.asarray(v_nodes, dtype=float)[1:]
         row[self.n_diff - 3:self.n_diff] = u, dissipated, work
         return row
 
@@ -183,9 +191,9 @@ def node_balance(T12, M, M_inertia, g_along, nodes):
 
 
 def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, alpha=DRIFT_RATE) -> LayerODE:
-    """The layer's integrator over tau in [0, 1] (t = tau delta from the chunk's start) with
-    ``n_out`` equal outputs, p = [P, delta] (and with ``vertical = "held"`` each cell's branch
-    sigma_i); ``externals`` None for the SX graph.
+    """The layer's integrator over tau in [0, 1] (t = t0 + tau delta) with ``n_out`` equal outputs,
+    p = [P, delta, t0, the top's clock, and with ``vertical = "held"`` each cell's branch sigma_i]
+    (``LayerODE.parameters``); ``externals`` None for the SX graph.
 
     Without inertia a node's force balance is a constraint on the cells' stresses, not on the
     velocities; held through its rate (index 1, as ``drivers.mixed`` holds a stress),
@@ -202,15 +210,15 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     n, nx = layer.cells, model.n_x
     held = layer.vertical == "held"
     prescribed = layer.top == "velocity"
-    n_v = n - 1 if prescribed else n
-    nodes = range(1, n_v + 1)
-    inertial = [j for j in nodes if geometry.M_inertia[j] > 0]
-    massless = [j for j in nodes if geometry.M_inertia[j] == 0]
+    free = range(1, n if prescribed else n + 1)          # the nodes whose velocity the balance sets
+    inertial = [j for j in free if geometry.M_inertia[j] > 0]
+    massless = [j for j in free if geometry.M_inertia[j] == 0]
     n_J = n if held else 0
-    n_diff = n * nx + n_J + len(inertial) + 3
+    n_diff = n * nx + n_J + len(inertial) + prescribed + 3
     n_alg = len(massless) + (n if held else 0)
     n_p = len(model.parameter_names)
     tau, ys, ps, delta = ca.SX.sym("tau"), ca.SX.sym("y", n_diff), ca.SX.sym("p", n_p), ca.SX.sym("delta")
+    t0, clock = ca.SX.sym("t0"), ca.SX.sym("clock", 4)
     sigma = ca.SX.sym("sigma", n if held else 0)
     ws = ca.SX.sym("w", n_alg)
     offset = np.zeros(n_diff)
@@ -218,9 +226,11 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     offset[n * nx:n * nx + n_J] = 1.0
     xs = ys + ca.DM(offset)
     slot = {j: n * nx + n_J + k for k, j in enumerate(inertial)}
+    if prescribed:
+        slot[n] = n * nx + n_J + len(inertial)
     slot.update({j: n_diff + k for k, j in enumerate(massless)})
     row = ca.vertcat(xs, ws)
-    v = [ca.SX(0.0)] + [row[slot[j]] for j in nodes] + ([ca.SX(float(layer.v))] if prescribed else [])
+    v = [ca.SX(0.0)] + [row[slot[j]] for j in range(1, n + 1)]
     J = [xs[n * nx + i] for i in range(n)] if held else [1.0] * n
     L22 = [ws[len(massless) + i] for i in range(n)] if held else [0.0] * n
     h = [geometry.h[i] * J[i] for i in range(n)]
@@ -264,16 +274,24 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     alg = [a + alpha * b for a, b in zip(node_balance(T12_rate, np.zeros_like(M), geometry.M_inertia, 0.0, massless),
                                          node_balance(T12, M, geometry.M_inertia, g, massless))] + holds
     work = g * sum(M[j] * v[j] for j in range(1, n + 1))
-    if prescribed:
-        work += (T12[n - 1] - M[n] * g) * v[n]   # the traction that keeps the top at v_N
+    top_rate = []
+    if prescribed:      # its rate in t, d/dtau / delta, of the prescription on its clock
+        t = t0 + tau * delta
+        if hasattr(layer.v, "piece"):        # a table: on each piece a ramp from clock[2] to clock[3]
+            v_top = clock[2] + (clock[3] - clock[2]) * (t - clock[0]) / clock[1]
+        else:
+            v_top = top_velocity(layer.v, t, clock[0], clock[1])
+        top_rate = [ca.densify(ca.jacobian(ca.SX(v_top), tau)) / delta]
+        # the traction that moves the top as prescribed, its inertia included
+        work += (T12[n - 1] - M[n] * g + geometry.M_inertia[n] * top_rate[0]) * v[n]
     if held:                                     # the weights' work as the nodes rise: y_j' = sum_{i<j} h_i L22_i
         rise = 0
         for j in range(1, n + 1):
             rise += h[j - 1] * L22[j - 1]
             work -= geometry.g_normal * geometry.M_load[j] * rise
-    ode = ca.vertcat(*rates, *[J[i] * L22[i] for i in range(n_J)], *accel, v[n], dissipation, work)
+    ode = ca.vertcat(*rates, *[J[i] * L22[i] for i in range(n_J)], *accel, *top_rate, v[n], dissipation, work)
     ode_tau, alg = delta * ode, ca.vertcat(*alg)
-    p_full = ca.vertcat(ps, delta, sigma)
+    p_full = ca.vertcat(ps, delta, t0, clock, sigma)
     if externals is None:
         dae = {"x": ys, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
         if n_alg:
@@ -287,5 +305,5 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
         # not at its end, where on a long call it stalls (IDA_LINESEARCH_FAIL)
         options = dict(options, suppress_algebraic=True, first_time=FIRST_TIME)
     integ = ca.integrator("layer", "idas" if n_alg else "cvodes", dae, 0.0, grid, options)
-    return LayerODE(n, nx, n_diff, tuple(slot[j] for j in nodes), float(layer.v) if prescribed else None, integ,
-                    offset, n_out, held, n_alg, geometry.h.copy(), targets, alpha, model)
+    return LayerODE(n, nx, n_diff, tuple(slot[j] for j in range(1, n + 1)), integ, offset, n_out, held, n_alg,
+                    geometry.h.copy(), targets, alpha, model)

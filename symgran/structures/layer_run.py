@@ -17,10 +17,10 @@ from ..drivers.rates import branch_slope
 from ..drivers.strain_path import externals_for, state_violation
 from ..drivers.sundials import said
 from ..runtime.csv_table import write_table
-from .layer import Layer, LayerError
+from .layer import Layer, LayerError, top_velocity
 from .layer_ode import LayerGeometry, layer_ode
 
-__all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer"]
+__all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "until_keys"]
 
 #: the series' columns, in order (``u`` and ``udot`` only with a block on top)
 SERIES = ("t", "step", "h", "v_top", "u", "udot", "kinetic_energy", "stored_energy", "dissipated", "work",
@@ -70,24 +70,29 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     node velocities v (the bottom's 0), e.g. a steady profile (``steady_profile``); with held
     heights each cell's volumetric scalar is solved again for its overburden.
 
-    ``steps``: a duration in s, or a sequence of (duration, label) run one after another (a path's
-    [[step]] tables).  The whole is cut into about ``profile_samples`` chunks of equal duration (at
-    least one per step), each with ``ceil(samples / profile_samples)`` outputs of one integrator.
+    ``steps``: a duration in s, or a sequence of (duration, label) or (duration, label, until) run
+    one after another (a path's [[step]] tables).  ``until``: {series column: value} ends the step at
+    the first output where the column has crossed the value from where the step began, {"steady":
+    tol} where no cell state changes faster than tol per s (``until_keys``).  The whole is cut into
+    about ``profile_samples`` chunks of equal duration (at least one per step and per piece of a
+    table of the top's velocity), each with ``ceil(samples / profile_samples)`` outputs of one
+    integrator; a step that ``until`` ends also writes a profile where it ends.
     """
     columns = profile_columns(model)
     if layer.map not in columns:
         raise LayerError(f"{layer.source}: map = {layer.map!r} is not a profile column of model {model.name!r}; "
                          f"its columns: {', '.join(columns)}")
-    steps = [(steps, "")] if isinstance(steps, (int, float)) else [(d, str(label)) for d, label in steps]
-    for k, (duration, label) in enumerate(steps):
-        if isinstance(duration, bool) or not (isinstance(duration, (int, float)) and math.isfinite(duration)
-                                               and duration > 0):
-            raise LayerError(f"{layer.source}: step {k + 1}{f' ({label})' if label else ''}: duration = "
-                             f"{duration!r} s must be a finite number > 0")
+    steps = _steps(layer, steps)
     P = np.asarray(P, dtype=float)
     x0 = np.asarray(x0, dtype=float)
     n = layer.cells
     X0 = np.tile(x0, (n, 1))
+    if start_profile is None and isinstance(layer.start, dict) and "steady_slope_deg" in layer.start:
+        from .steady_profile import steady_start
+        try:
+            start_profile = steady_start(model, P, layer, x0)
+        except ValueError as exc:
+            raise LayerError(f"{layer.source}: start = {layer.start!r}: from the start state: {exc}") from exc
     if start_profile is not None:
         X0, v_given = (np.array(a, dtype=float) for a in start_profile)
         if X0.shape != (n, model.n_x) or v_given.shape != (n + 1,) or v_given[0] != 0:
@@ -97,7 +102,7 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
         X0[:, model.layout.tensor_slice] = model.layout.reference()[model.layout.tensor_slice]
     X0, geometry = _start(model, layer, X0, P)
     rho0 = np.asarray(model.numpy.density(X0, P), dtype=float).reshape(n)
-    total = sum(d for d, _ in steps)
+    total = sum(d for d, _, _ in steps)
     per_chunk = max(1, math.ceil(samples / layer.profile_samples))
     # the sparse LU (csparse): the Jacobian is block-banded, and a dense one costs twice as much at 16 cells
     options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "linear_solver": "csparse",
@@ -110,7 +115,8 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     if layer.top == "block" and layer.udot0 is not None:
         v0[-1] = layer.udot0
     if layer.top == "velocity":
-        v0[-1] = layer.v
+        _, b, top, own = layer.top_pieces(steps[0][0])[0]
+        v0[-1] = top_velocity(top, 0.0, 0.0, b if own else steps[0][0])
     z = system.state(X0, v0)
     if held:      # each cell on the branch its hold wants, its freed rate solved there
         sigma = np.where(_wanted_rate(system, z, P, sigma) < 0, -1.0, 1.0)
@@ -119,37 +125,106 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
         except RuntimeError as exc:
             raise LayerError(f"{layer.source}: at the start: {exc}") from exc
     run = _Rows(model, layer, geometry, system, P, z)
-    t_a = 0.0
-    for k, (duration, label) in enumerate(steps):
-        chunks = max(1, round(layer.profile_samples * duration / total))
-        dt = duration / chunks
+    for k, (duration, label, until) in enumerate(steps):
         named = f"step {k + 1}{f' ({label})' if label else ''}"
-        for c in range(chunks):
-            start = t_a + c * dt
-            t = start + dt * np.arange(1, per_chunk + 1) / per_chunk
-            # held heights: output by output (each cell's branch checked at each); else the chunk at once
-            for lo, hi in ([(j, j + 1) for j in range(per_chunk)] if held else [(0, per_chunk)]):
-                reached = start + dt * lo / per_chunk
-                try:
-                    if held:
-                        row, sigma = _held_output(system, run.z, P, sigma, dt / per_chunk)
-                        rows = row[None]
-                    else:
-                        rows = system.run(run.z, np.concatenate([P, [dt]]))
-                except RuntimeError as exc:
-                    raise LayerRunError(f"{layer.source}: {named}: the integration failed after t = {reached!r} s: "
-                                        f"{said(exc)}", run.result()) from exc
-                bad = _violation(model, system, rows, rho0, P)
-                if bad is not None:
-                    j, cell, what = bad
-                    run.add(t[lo:lo + j], rows[:j], k, profile=False)
-                    state = system.cells(rows[j])[cell].tolist()
-                    raise LayerRunError(f"{layer.source}: {named}: cell {cell + 1}: {what} at t = {float(t[lo + j])!r} "
-                                        f"s, state {state}; the integrator no longer holds the state (a tighter rtol "
-                                        f"may)", run.result())
-                run.add(t[lo:hi], rows, k, profile=hi == per_chunk)
-        t_a += duration
+        t_step, begin = run.t, run.count - 1             # the step's start and its first row
+        pieces = layer.top_pieces(duration) if layer.top == "velocity" else [(0.0, duration, None, False)]
+        for a, b, top, own in pieces:
+            # the top's clock: its start and duration, and a table's piece's values at its ends
+            clock = (t_step + a, b - a, top.start, top.end) if own else (t_step, duration, 0.0, 0.0)
+            if top is not None:         # the top at its prescribed velocity where each piece starts
+                run.set_top(top_velocity(top, t_step + a, *clock[:2]), geometry.M_inertia[-1])
+            chunks = max(1, round(layer.profile_samples * (b - a) / total))
+            dt = (b - a) / chunks
+            for c in range(chunks):
+                start = run.t
+                t = start + dt * np.arange(1, per_chunk + 1) / per_chunk
+                # held heights: output by output (each cell's branch checked at each); else the chunk at once
+                for lo, hi in ([(j, j + 1) for j in range(per_chunk)] if held else [(0, per_chunk)]):
+                    reached = start + dt * lo / per_chunk
+                    try:
+                        if held:
+                            row, sigma = _held_output(system, run.z, P, sigma, dt / per_chunk, reached, clock)
+                            rows = row[None]
+                        else:
+                            rows = system.run(run.z, system.parameters(P, dt, start, clock))
+                    except RuntimeError as exc:
+                        raise LayerRunError(f"{layer.source}: {named}: the integration failed after t = {reached!r} "
+                                            f"s: {said(exc)}", run.result()) from exc
+                    bad = _violation(model, system, rows, rho0, P)
+                    if bad is not None:
+                        j, cell, what = bad
+                        run.add(t[lo:lo + j], rows[:j], k, profile=False)
+                        state = system.cells(rows[j])[cell].tolist()
+                        raise LayerRunError(f"{layer.source}: {named}: cell {cell + 1}: {what} at t = "
+                                            f"{float(t[lo + j])!r} s, state {state}; the integrator no longer "
+                                            f"holds the state (a tighter rtol may)", run.result())
+                    hit = _until_row(run, begin, rows, t[lo:hi], until)
+                    if hit is not None:
+                        run.add(t[lo:lo + hit], rows[:hit], k, profile=True)
+                        break
+                    run.add(t[lo:hi], rows, k, profile=hi == per_chunk)
+                else:
+                    continue
+                break
+            else:
+                continue
+            break
+        else:
+            if until:
+                run.notes.append(f"{layer.source}: {named}: until {until} was not reached within its duration "
+                                 f"{duration!r} s")
     return run.result()
+
+
+def until_keys(layer):
+    """What a layer step's ``until`` may name: the series' columns of this layer, and steady."""
+    return tuple(c for c in SERIES if c not in ("t", "step", "energy_residual")
+                 and (c not in ("u", "udot") or layer.top == "block")) + ("steady",)
+
+
+def _steps(layer, steps):
+    """[(duration, label, until)] of a duration or of (duration, label[, until]) tuples, checked."""
+    steps = [(steps, "", {})] if isinstance(steps, (int, float)) else [
+        (s[0], str(s[1]), dict(s[2]) if len(s) > 2 else {}) for s in steps]
+    keys = until_keys(layer)
+    for k, (duration, label, until) in enumerate(steps):
+        named = f"{layer.source}: step {k + 1}{f' ({label})' if label else ''}"
+        if isinstance(duration, bool) or not (isinstance(duration, (int, float)) and math.isfinite(duration)
+                                               and duration > 0):
+            raise LayerError(f"{named}: duration = {duration!r} s must be a finite number > 0")
+        for key, value in until.items():
+            if key not in keys:
+                raise LayerError(f"{named}: until.{key}: not a quantity of this layer; use one of {', '.join(keys)}")
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)) \
+                    or (key == "steady" and not value > 0):
+                raise LayerError(f"{named}: until.{key} = {value!r} must be a finite number"
+                                 + (" > 0 (a rate, per s)" if key == "steady" else ""))
+    return steps
+
+
+def _until_row(run, begin, rows, t, until):
+    """The number of ``rows`` (at times t) to keep: up to and with the first at which the step's
+    ``until`` holds, counted from the step's first row ``begin`` (None: not reached); 0 where it
+    holds at the step's start.  The rows before ``rows`` were checked, and did not reach it."""
+    if not until:
+        return None
+    Z = np.concatenate([run.Z_from(begin), rows])
+    T = np.concatenate([run.T_from(begin), t])
+    series = _series(run.model, run.layer, run.geometry, run.system, run.P, Z)
+    first = None
+    for key, value in until.items():
+        if key == "steady":
+            X = np.concatenate([run.system.cells(Z).reshape(len(Z), -1), run.system.J(Z)], axis=1)
+            rate = np.max(np.abs(np.diff(X, axis=0)), axis=1) / np.diff(T)
+            hits = np.flatnonzero(rate < value) + 1
+        else:
+            q = series[key]
+            s0 = np.sign(q[0] - value)
+            hits = np.flatnonzero(np.sign(q - value) != s0) if s0 != 0 else np.array([0])
+        if len(hits):
+            first = int(hits[0]) if first is None else min(first, int(hits[0]))
+    return None if first is None else first - (len(Z) - len(rows)) + 1
 
 
 class _Rows:
@@ -158,20 +233,37 @@ class _Rows:
     def __init__(self, model, layer, geometry, system, P, z0):
         self.model, self.layer, self.geometry, self.system, self.P = model, layer, geometry, system, P
         self.T, self.Z, self.S, self.profile_rows, self.z = [np.array([0.0])], [z0[None]], [np.array([0])], [0], z0
-        self.count = 1
+        self.count, self.t, self.notes = 1, 0.0, []
 
     def add(self, t, rows, step, profile=True):
-        if not len(t):
-            return
-        self.T.append(t), self.Z.append(rows), self.S.append(np.full(len(t), step))
-        self.count += len(t)
-        if profile:
+        """Rows at times t, of step number ``step``; the last one a profile (``profile``) if not yet."""
+        if len(t):
+            self.T.append(t), self.Z.append(rows), self.S.append(np.full(len(t), step))
+            self.count += len(t)
+            self.z, self.t = rows[-1], float(t[-1])
+        if profile and self.profile_rows[-1] != self.count - 1:
             self.profile_rows.append(self.count - 1)
-        self.z = rows[-1]
+
+    def set_top(self, value, mass):
+        """The current row with a prescribed top moving at ``value``; a jump of its velocity is an
+        impulse, whose work is the jump of its kinetic energy."""
+        z, slot = self.z.copy(), self.system.slots[-1]
+        _, _, work = self.system.tail(z)
+        z[self.system.n_diff - 1] = work + 0.5 * mass * (value ** 2 - z[slot] ** 2)
+        z[slot] = value
+        self.z = z
+
+    def Z_from(self, k):
+        return np.concatenate(self.Z)[k:]
+
+    def T_from(self, k):
+        return np.concatenate(self.T)[k:]
 
     def result(self):
-        return _result(self.model, self.layer, self.geometry, self.system, self.P, np.concatenate(self.T),
-                       np.concatenate(self.Z), np.concatenate(self.S), np.array(self.profile_rows))
+        out = _result(self.model, self.layer, self.geometry, self.system, self.P, np.concatenate(self.T),
+                      np.concatenate(self.Z), np.concatenate(self.S), np.array(self.profile_rows))
+        out.notes.extend(self.notes)
+        return out
 
 
 BRANCH_TOL = 1e-9          # 1/s: a cell leaves its branch of D.I when sigma (-L22) < -BRANCH_TOL
@@ -179,18 +271,37 @@ BISECTIONS = 12            # halvings of an output interval to place a branch sw
 MAX_SWITCHES = 64           # branch switches within one output interval
 
 
-def _held_output(system, z, P, sigma, dt):
+RESTARTS = 12             # halvings of an output interval, at each of which a failed IDAS restarts
+
+
+def _held_output(system, z, P, sigma, dt, t0=0.0, clock=(0.0, 1.0, 0.0, 0.0), halvings=0):
+    """``_held_interval`` over dt; where IDAS fails (its Newton iteration near a cell at rest, where
+    |D'| of (31) has its kink and the freed rates of the cells passing through it are hard to
+    converge), again from z with every freed rate solved afresh, in two halves, down to
+    dt / 2**RESTARTS.  The same input restarts at the same places: the result does not depend on
+    anything but the input."""
+    try:
+        return _held_interval(system, z, P, sigma, dt, t0, clock)
+    except RuntimeError as exc:
+        if halvings >= RESTARTS:
+            raise RuntimeError(f"{said(exc)} (and again from each restart down to {dt!r} s)") from exc
+    z = _freed_on_branch(system, z, P, sigma, range(system.n_cells))
+    row, sigma = _held_output(system, z, P, sigma, dt / 2, t0, clock, halvings + 1)
+    return _held_output(system, row, P, sigma, dt / 2, t0 + dt / 2, clock, halvings + 1)
+
+
+def _held_interval(system, z, P, sigma, dt, t0, clock):
     """The row ``dt`` after ``z`` with each cell on its branch of D.I, and the branches there.
 
     A cell whose hold wants the other branch at the interval's end (``_left``) is switched where
     that began, found by bisection (to dt / 2**BISECTIONS); every other cell runs on.  On the kink
     itself (steady flow: c = 0) the cells stay where they are: both branches are exact there, so
-    nothing chatters."""
+    nothing chatters.  ``t0``: the time at z, ``clock``: the top's (``LayerODE.parameters``)."""
     sigma = sigma.copy()
     t, row = 0.0, z
 
     def run(duration):
-        return system.run(row, np.concatenate([P, [duration], sigma]))[-1]
+        return system.run(row, system.parameters(P, duration, t0 + t, clock, sigma))[-1]
     for _ in range(MAX_SWITCHES):
         end = run(dt - t)
         if not np.any(_left(system, end, sigma, P)):
@@ -345,25 +456,31 @@ def _violation(model, system, rows, rho0, P):
     return k // n, k % n, what
 
 
+def _series(model, layer, geometry, system, P, Z):
+    """The series' columns but t and step at rows Z, the energy residual from Z's first row."""
+    X, v, h = system.cells(Z), system.velocities(Z), system.heights(Z)
+    u, dissipated, work = system.tail(Z)
+    kinetic = 0.5 * np.sum(geometry.M_inertia * v ** 2, axis=1)
+    energy = np.asarray(model.numpy.energy(X.reshape(-1, system.n_x), P), dtype=float).reshape(h.shape)
+    stored = np.sum(energy * h, axis=1)
+    series = {"h": np.sum(h, axis=1), "v_top": v[:, -1]}
+    if layer.top == "block":
+        series.update(u=u, udot=v[:, -1])
+    series.update(kinetic_energy=kinetic, stored_energy=stored, dissipated=dissipated, work=work,
+                  energy_residual=kinetic + stored + dissipated - work - (kinetic[0] + stored[0]))
+    return series
+
+
 def _result(model, layer, geometry, system, P, t, Z, steps, at):
     """The series at every row and the profiles at rows ``at``."""
     X = system.cells(Z)                                  # (rows, N, n_x)
     v = system.velocities(Z)                             # (rows, N + 1)
-    u, dissipated, work = system.tail(Z)
     rows, n = X.shape[0], system.n_cells
     h = system.heights(Z)
     L = np.zeros((rows, n, 9))
     L[:, :, L_INDEX["L12"]] = (v[:, 1:] - v[:, :-1]) / h
     L[:, :, L_INDEX["L22"]] = system.L22(Z)
-    kinetic = 0.5 * np.sum(geometry.M_inertia * v ** 2, axis=1)
-    energy = np.asarray(model.numpy.energy(X, P), dtype=float).reshape(rows, n)
-    stored = np.sum(energy * h, axis=1)
-    residual = kinetic + stored + dissipated - work - (kinetic[0] + stored[0])
-    series = {"t": t, "step": steps + 1.0, "h": np.sum(h, axis=1), "v_top": v[:, -1]}
-    if layer.top == "block":
-        series.update(u=u, udot=v[:, -1])
-    series.update(kinetic_energy=kinetic, stored_energy=stored, dissipated=dissipated, work=work,
-                  energy_residual=residual)
+    series = {"t": t, "step": steps + 1.0, **_series(model, layer, geometry, system, P, Z)}
     kernels = model.kernels()
     Xp, Lp = X[at].reshape(-1, system.n_x), L[at].reshape(-1, 9)
     ha = h[at]

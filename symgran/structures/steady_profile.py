@@ -12,7 +12,7 @@ import numpy as np
 
 from ..drivers.coupling import L_INDEX
 
-__all__ = ["steady_shear_state", "steady_slope_profile"]
+__all__ = ["steady_shear_state", "steady_slope_profile", "steady_start"]
 
 CONTINUATION = 8            # steps from the guess's stresses to the bottom's
 
@@ -83,3 +83,23 @@ def steady_slope_profile(model, P, slope_deg, gravity, mass, depths, x_guess, ra
     out.update({name: X[:, k] for k, name in enumerate(model.state_names)})
     at = np.searchsorted(m, depths)
     return {k: np.asarray(a)[at] for k, a in out.items()}
+
+
+def steady_start(model, P, layer, x_guess, rate_guess=1.0):
+    """(X, v): the layer's cells in the steady profile of a slope of ``layer.start["steady_slope_deg"]``
+    and its node velocities, for ``run_layer``'s ``start_profile``: each cell's state at its centre,
+    the nodes at their own mass depths, the top node half the top cell's steady shear above its
+    centre.  The cells' masses are those of a layer of x_guess's density; ``x_guess``: a state in
+    steady simple shear (at any pressure), e.g. the model's, its rate found from ``rate_guess``."""
+    k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
+    T = np.asarray(model.numpy.stress(x_guess, P))
+    x_guess, rate = steady_shear_state(model, P, T[k22], T[k12], x_guess, rate_guess)
+    n = layer.cells
+    dm = float(model.numpy.density(x_guess, P)) * layer.height / n
+    centres, nodes = (np.arange(n)[::-1] + 0.5) * dm, np.arange(1, n)[::-1] * dm
+    prof = steady_slope_profile(model, P, layer.start["steady_slope_deg"], layer.gravity, n * dm,
+                                np.concatenate([centres, nodes]), x_guess, rate, points=max(150, 4 * n))
+    X = np.column_stack([prof[name][:n] for name in model.state_names])
+    rho_top = float(model.numpy.density(X[-1], P))
+    top = prof["v"][n - 1] + prof["gamma_dot"][n - 1] * 0.5 * dm / rho_top
+    return X, np.concatenate([[0.0], prof["v"][n:], [top]])

@@ -126,7 +126,8 @@ def test_profiles_are_the_cells_at_the_profile_times(model):
     ({"top": "velocity"}, "top = 'velocity' needs v"),
     ({"top": "block", "rho_b": -0.8}, "rho_b = -0.8 kg/m^2 must be a finite number > 0"),
     ({"v": 0.1}, "v = 0.1 applies to top = velocity only, not top = 'free'"),
-    ({"start": "moving"}, "start = 'moving' must be \"rest\" or {gamma_dot = <1/s>}"),
+    ({"start": "moving"}, "start = 'moving' must be \"rest\", {gamma_dot = <1/s>} or {steady_slope_deg"),
+    ({"start": {"steady_slope_deg": 95}}, "start.steady_slope_deg = 95 must be a number in (0, 90)"),
     ({"start": {"gamma_dot": float("nan")}}, "start.gamma_dot = nan 1/s must be a finite number"),
     ({"profile_samples": 0}, "profile_samples = 0 must be a whole number >= 1"),
 ])
@@ -303,3 +304,37 @@ def test_a_held_layer_in_equilibrium_on_a_level_bed_stays_at_rest(model):
     assert np.max(np.abs(r.series["v_top"])) < 1e-12 and np.max(np.abs(r.profiles["L12"])) < 1e-9
     assert np.max(np.abs(r.profiles["T22"] / r.profiles["T22"][0] - 1)) < 1e-9
     assert np.max(np.abs(r.series["h"] / H - 1)) < 1e-9
+
+
+def test_a_held_layer_sheared_from_rest_by_a_ramped_top_restarts_idas_where_it_fails(model, monkeypatch):
+    """Six held cells under a top ramped from rest: the cells start at rest, where |D'| (31) has its
+    kink, and IDAS's Newton iteration fails there.  Restarted from the last output with every freed
+    rate solved afresh, in halves of the interval, the run goes through, each cell at its
+    overburden and the energy account kept; without restarts it fails."""
+    from symgran.paths import Ramp
+    layer = Layer(height=H, cells=6, vertical="held", top="velocity", v=Ramp(0.0, 0.02), profile_samples=4)
+    r = run_layer(model, layer, _table5(model), model.parameters(), 0.2, samples=40)
+    s, pf = r.series, r.profiles
+    assert s["t"][-1] == pytest.approx(0.2) and s["v_top"][-1] == pytest.approx(0.02, rel=1e-6)
+    assert np.max(np.abs(pf["T22"] / pf["T22"][0] - 1)) < 1e-6 and _energy_error(s) < 1e-6
+    monkeypatch.setattr(layer_run, "RESTARTS", 0)
+    with pytest.raises(LayerRunError, match="IDA_CONV_FAIL"):
+        run_layer(model, layer, _table5(model), model.parameters(), 0.2, samples=40)
+
+
+def test_a_prescribed_tops_jump_is_an_impulse_whose_work_the_account_keeps(model, monkeypatch):
+    """A top whose table jumps from 0.01 to 0.03 m/s: the jump's work is the jump of its kinetic
+    energy; left out, the account is off by it."""
+    from symgran.paths import Table
+    layer = Layer(height=H, cells=4, gravity=0.0, vertical="fixed", top="velocity", profile_samples=4,
+                  v=Table(((0.0, 0.01), (0.05, 0.01), (0.05, 0.03), (0.1, 0.03))), start={"gamma_dot": 0.2})
+    s = run_layer(model, layer, _table5(model), model.parameters(), 0.1, samples=20, rtol=1e-9).series
+    assert np.allclose(s["v_top"][s["t"] > 0.05 + 1e-12], 0.03) and _energy_error(s) < 1e-6
+
+    def no_impulse(self, value, mass):
+        z = self.z.copy()
+        z[self.system.slots[-1]] = value
+        self.z = z
+    monkeypatch.setattr(layer_run._Rows, "set_top", no_impulse)
+    s = run_layer(model, layer, _table5(model), model.parameters(), 0.1, samples=20, rtol=1e-9).series
+    assert _energy_error(s) > 1e-4

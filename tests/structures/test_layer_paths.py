@@ -92,7 +92,11 @@ def test_a_failed_layer_run_writes_what_it_computed(tmp_path, monkeypatch, capsy
     (("cells = 6\n", ""), "slope.toml:9: [layer] needs cells"),
     (("cells = 6", "cells = -6"), "slope.toml:11: layer.cells = -6 must be a whole number >= 1"),
     (('label = "release"', 'label = "release"\nL12 = 1.0'), "slope.toml:18: step 1 (release): L12: a layer sets"),
-    (('label = "release"', 'label = "release"\nuntil = {v_top = 1.0}'), "until is not available for a layer"),
+    (('label = "release"', 'label = "release"\nuntil = {T11 = 1.0}'),
+     "slope.toml:18: step 1 (release): until.T11: unknown quantity; use one of h, v_top, kinetic_energy"),
+    (('[[step]]\nlabel = "on"\nduration = 0.05', '[[step]]\nrepeat = 2\nuntil = {v_top = 1.0}\n'
+      '  [[step.step]]\n  duration = 0.05'), "until: a layer's repeat runs all its cycles"),
+    (("profile_samples = 4", "profile_samples = 4\nv = 0.1"), "v = 0.1 applies to top = velocity only"),
     (("[layer]", "[block]\nH = 0.05\nrho_b = 0.8\n\n[layer]"), "takes its block as layer.top = \"block\""),
     (("[[step]]", "engine = \"implicit\"\n[[step]]"), None),
 ])
@@ -104,6 +108,60 @@ def test_a_bad_layer_path_is_refused_in_words(edit, words):
     with pytest.raises(PathSpecError) as info:
         parse_path(text, "slope.toml")
     assert words in str(info.value)
+
+
+def test_until_ends_a_layer_step_where_its_quantity_is_reached_and_the_next_step_goes_on(model):
+    text = SLOPE.replace('label = "release"\nduration = 0.05', 'label = "release"\nduration = 0.05\n'
+                         'until = {v_top = 0.02}')
+    r = run_layer_path(parse_path(text, "slope.toml"), model=model)
+    s = r.series
+    first = s["step"] == 1
+    assert s["v_top"][first][-1] >= 0.02 > s["v_top"][first][-2]      # the first output past 0.02 m/s
+    t_stop = s["t"][first][-1]
+    assert 0 < t_stop < 0.05 and s["t"][-1] == pytest.approx(t_stop + 0.05)
+    assert t_stop in r.profile_times and not r.notes        # a profile where the step ended
+    never = run_layer_path(parse_path(text.replace("v_top = 0.02", "v_top = 5.0"), "slope.toml"), model=model)
+    assert never.series["t"][-1] == pytest.approx(0.1)
+    assert "until {'v_top': 5.0} was not reached within its duration 0.05 s" in never.notes[0]
+
+
+CYCLES = """
+title = "a top moved back and forth"
+samples = 120
+
+[initial]
+state = "table5"
+
+[layer]
+height = 0.05
+cells = 5
+gravity = 0.0
+vertical = "fixed"
+top = "velocity"
+v = {table = [[0.0, 0.0], [0.02, 0.01], [0.05, 0.01], [0.05, -0.01], [0.1, -0.01]]}
+profile_samples = 6
+
+[[step]]
+label = "shake"
+repeat = 3
+  [[step.step]]
+  label = "back and forth"
+  duration = 0.1
+"""
+
+
+def test_a_repeat_runs_its_steps_once_per_cycle_with_the_top_on_its_table(model):
+    r = run_layer_path(parse_path(CYCLES, "cycles.toml"), model=model)
+    s = r.series
+    assert set(np.unique(s["step"])) == {1.0, 2.0, 3.0} and s["t"][-1] == pytest.approx(0.3)
+    for c in range(3):        # in each cycle: the ramp up, the hold, the jump back at 0.05 s and the hold
+        tau = s["t"] - 0.1 * c
+        inside = (s["step"] == c + 1) & (tau > 1e-9)
+        want = np.interp(tau[inside], [0.0, 0.02, 0.05], [0.0, 0.01, 0.01])
+        want[tau[inside] > 0.05 + 1e-12] = -0.01
+        assert np.allclose(s["v_top"][inside], want, rtol=0, atol=1e-7)
+    scale = max(np.abs(s["work"]).max(), s["stored_energy"].max(), s["dissipated"].max())
+    assert np.abs(s["energy_residual"]).max() < 1e-6 * scale     # the jumps' impulses in the work
 
 
 def test_run_path_points_a_layer_path_at_run_layer_path(model):
@@ -142,3 +200,33 @@ def test_the_figure_maps_the_column_the_layer_names_and_a_wrong_one_is_refused(t
     assert main(["run", str(path), "--out", str(tmp_path / "bad"), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert "map = 'nope' is not a profile column of model 'granular'; its columns: y, v, L12, L22, J_se" in err
+
+
+STEADY = """
+title = "the steady flow of 22 degrees, on a slope of SLOPE degrees"
+samples = 40
+
+[initial]
+state = "table5"
+
+[layer]
+height = 0.05
+cells = 8
+slope_deg = SLOPE
+start = {steady_slope_deg = 22.0}
+profile_samples = 4
+
+[[step]]
+duration = 0.1
+"""
+
+
+def test_a_layer_started_in_the_steady_flow_of_its_slope_stays_there_and_on_a_gentler_one_slows(model):
+    """start = {steady_slope_deg = 22}: the semi-analytic steady profile on 8 held cells.  On 22
+    degrees it is (to the cells' discretisation) the layer's own steady flow; on 15 degrees, below
+    mu_1 = tan(18.9 degrees), the layer slows, to a tenth of its speed within 0.1 s."""
+    same = run_layer_path(parse_path(STEADY.replace("SLOPE", "22.0"), "steady.toml"), model=model).series
+    assert 0.07 < same["v_top"][0] < 0.09
+    assert np.max(np.abs(same["v_top"] / same["v_top"][0] - 1)) < 0.02
+    slows = run_layer_path(parse_path(STEADY.replace("SLOPE", "15.0"), "steady.toml"), model=model).series
+    assert slows["v_top"][0] == same["v_top"][0] and np.min(slows["v_top"]) < 0.1 * slows["v_top"][0]

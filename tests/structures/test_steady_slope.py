@@ -81,3 +81,25 @@ def test_a_held_layer_released_from_rest_reaches_the_steady_profile(model):
     v = r.profiles["v"][-1]
     assert np.max(np.abs(v - prof["v"])) < 0.01 * prof["v"][-1]
     assert np.max(np.abs(r.profiles["y"][-1] - prof["y"])) < 0.01 * H
+
+
+@pytest.mark.slow
+def test_a_layer_in_the_steady_flow_of_22_degrees_decelerates_on_15_and_creeps(model):
+    """4 held cells in the steady flow of 22 degrees, put on 15 degrees (tan 15 < mu_1): the layer
+    slows within 0.1 s, then rings (elastic shear waves, damped by the inelastic rate (32), which
+    follows the deformation rate) while it creeps.  Within 40 s of simulated time the largest
+    |v_top| over a second falls below 1e-3 of its start; it does not stop: the top still moves
+    down the slope, ever more slowly (u grows, its rate falls)."""
+    layer = Layer(height=H, cells=4, slope_deg=15.0, vertical="held", top="free",
+                  start={"steady_slope_deg": 22.0}, profile_samples=40)
+    r = run_layer(model, layer, _table5(model), model.parameters(), 40.0, samples=2000)
+    s = r.series
+    t, v = s["t"], s["v_top"]
+    envelope = np.array([np.max(np.abs(v[(t > a) & (t <= a + 1)])) for a in range(40)])
+    assert envelope[-1] < 1e-3 * v[0] < envelope[10]
+    assert np.all(np.diff(envelope[::8]) < 0)                             # over 8 s windows it falls
+    u = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    late = [np.interp(a, t, u) for a in (20.0, 30.0, 40.0)]
+    assert 0 < late[1] - late[0] and 0 < late[2] - late[1] < late[1] - late[0]
+    scale = max(np.abs(s["work"]).max(), s["stored_energy"].max(), s["dissipated"].max())
+    assert np.abs(s["energy_residual"]).max() < 1e-6 * scale
