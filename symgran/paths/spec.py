@@ -465,21 +465,22 @@ class Path:
         return self
 
     def _check_layer_steps(self):
-        """A layer sets each cell's L itself: its steps give durations (and labels) only."""
+        """A layer sets each cell's L itself: its steps (and repeats) give durations, labels and until."""
         if self.block is not None:
             raise PathSpecError(f"{self.at('block', None)}: a path with [layer] takes its block as layer.top = "
                                 "\"block\" (with rho_b), not as [block]")
         if self.engine == "implicit":
             raise PathSpecError(f"{self.at(None, 'engine')}: a layer runs on engine casadi only")
+
         def check(index, chain):
             step, w = chain[-1], self.where_of(index, chain)
+            if step.samples is not None:
+                raise PathSpecError(f"{w('samples')}: samples: a layer's outputs are set by the path's samples "
+                                    "and layer.profile_samples")
             if isinstance(step, Repeat):
                 if step.until:
                     raise PathSpecError(f"{w('until')}: until: a layer's repeat runs all its cycles; end a step "
                                         "of it with the step's own until")
-                if step.samples is not None:
-                    raise PathSpecError(f"{w('samples')}: samples: a layer's outputs are set by the path's "
-                                        "samples and layer.profile_samples")
                 for k, inner in enumerate(step.steps):
                     check((*index, k), (*chain, inner))
                 return
@@ -488,9 +489,6 @@ class Path:
                     key = next(iter(keys))
                     raise PathSpecError(f"{w(key)}: {key}: a layer sets each cell's L from its velocities; its "
                                         "steps take duration, label and until only")
-            if step.samples is not None:
-                raise PathSpecError(f"{w('samples')}: samples: a layer's outputs are set by the path's samples "
-                                    "and layer.profile_samples")
         for n, step in enumerate(self.steps):
             check((n,), (step,))
 
