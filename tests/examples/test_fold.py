@@ -17,8 +17,9 @@ def _ramp(t):
 
 @pytest.mark.slow
 def test_a_held_pressure_gets_through_the_near_fold_where_idas_gives_up(model, P, capfd):
-    """IDAS stops at t = 1.7e-5 s (the margin s+ falls to 1e-3 of its start, the compaction rate
-    reaches ~350 1/s); followed in arc length the state gets through, p held."""
+    """IDAS stops near t = 1.7e-5 s on some machines (the margin s+ falls to 1e-3 of its start, the
+    compaction rate reaches ~350 1/s), and then, followed in arc length, the state gets through;
+    either way the run ends with p held and agrees with the implicit engine."""
     traj = run_mixed_path(model, AFTER_HOLD, [StrainStep(RAMP, _ramp, "ramp")], held=("p",), samples=50)
     assert traj.t[-1] == pytest.approx(RAMP, rel=1e-12) and len(traj.t) == 51
     p = traj.columns["p"]
@@ -89,8 +90,18 @@ def test_without_a_fold_the_follower_reaches_the_end():
 
 @pytest.mark.slow
 def test_a_fold_in_a_run_is_reported_as_no_velocity_gradient(model, P, monkeypatch):
-    """The run's report of the follower's fold: the verdict, the time, no IDAS failure."""
+    """The run's report of the follower's fold: the verdict, the time, no IDAS failure.  IDAS is made
+    to give up from t = 1.7e-5 s on, where it does on some machines (on others it gets through the
+    near-fold alone), so that the run takes the follower's route wherever it runs."""
     import symgran.drivers.fold as fold
+    import symgran.drivers.mixed as mixed
+    integrate = mixed._Run._integrate
+
+    def giving_up(self, dae, sigma, n, t, x, z, delta):
+        if t + delta > 1.7e-5:
+            raise RuntimeError('.../idas_interface.cpp: IDASolve returned "IDA_CONV_FAIL". Consult IDAS')
+        return integrate(self, dae, sigma, n, t, x, z, delta)
+    monkeypatch.setattr(mixed._Run, "_integrate", giving_up)
     real = fold.follow
 
     def folding(*args, **kw):
