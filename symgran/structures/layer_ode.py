@@ -12,7 +12,8 @@ inertia, with held heights each cell's L22.  With v_0 = 0 and heights h_i:
 
 with t_top the traction that moves a prescribed top as prescribed (T12 of the top cell less its
 half cell's weight along the slope, plus its inertia M_N v_N').  A prescribed top's velocity is a
-state too, driven by the prescription's rate from its value at each piece's start.  Summed by parts, sum_j v_j M_j v_j' = work' - sum_i h_i T:L_i,
+state too, driven by the prescription's rate from its value at each piece's start.
+Summed by parts, sum_j v_j M_j v_j' = work' - sum_i h_i T:L_i,
 and T:L = (rho Sigma)' + D per volume in each cell (the model's energetics): the discrete system
 keeps kinetic + stored + dissipated - work constant, to the integrator's error.
 
@@ -93,8 +94,9 @@ class LayerODE:
     prescribed top's velocity, u, dissipated, work -- then its algebraic states: the velocities
     of the nodes without inertia, then with ``vertical = "held"`` each cell's freed L22.
     ``slots[j - 1]``: where node j's velocity sits in a row.  p = [P, delta, t0, the clock
-    (t_start, duration, v_start, v_end), sigma]: the model's parameters, the call's duration and start time, the clock of
-    the top's prescription and each held cell's branch (``parameters``)."""
+    (t_start, duration, v_start, v_end), sigma]: the model's parameters, the call's duration
+    and start time, the clock of the top's prescription and each held cell's branch
+    (``parameters``)."""
 
     n_cells: int
     n_x: int                   # the model's states per cell
