@@ -27,7 +27,7 @@ import casadi as ca
 
 from ..runtime.casadi_externals import ARGUMENTS, sizes
 
-__all__ = ["Recorder", "mx_call", "oracle", "oracle_functions", "on_sx_graph"]
+__all__ = ["Recorder", "mx_call", "oracle", "oracle_functions", "on_sx_graph", "sparse_jacobian"]
 
 
 class Recorder:
@@ -38,6 +38,7 @@ class Recorder:
         self.externals = externals
         self.sizes = externals.sizes if externals is not None else sizes(n_x)   # each function's output length
         self.calls = []          # (kind, args, placeholder)
+        self._placeholders = set()      # the placeholders' element hashes, for the check in _record
 
     def rhs_expr(self, x, L, p):
         return self._record("rhs", (x, L, p))
@@ -60,16 +61,34 @@ class Recorder:
         return sub
 
     def _record(self, kind, args):
-        if self.calls:
-            earlier = ca.vertcat(*[y for _, _, y in self.calls])
-            for name, a in zip(ARGUMENTS[kind], args):
-                if ca.depends_on(ca.SX(a), earlier):
-                    raise ValueError(f"{kind}: argument {name} depends on another model function's output; "
-                                     f"the compiled graph takes model-function arguments in t, x and p only "
-                                     f"(use graph='sx')")
+        args = tuple(ca.SX(a) for a in args)
+        for name, a in zip(ARGUMENTS[kind], args):      # by the symbols each argument reads: linear in the calls
+            if any(s.element_hash() in self._placeholders for s in ca.symvar(a)):
+                raise ValueError(f"{kind}: argument {name} depends on another model function's output; "
+                                 f"the compiled graph takes model-function arguments in t, x and p only "
+                                 f"(use graph='sx')")
         y = ca.SX.sym(f"{kind}{len(self.calls)}", self.sizes[kind])
-        self.calls.append((kind, tuple(ca.SX(a) for a in args), y))
+        self._placeholders.update(y[i].element_hash() for i in range(y.numel()))
+        self.calls.append((kind, args, y))
         return y
+
+
+DENSE_ROW = 64            # a row of a Jacobian that reads more of its variables than this is taken alone
+
+
+def sparse_jacobian(e, v):
+    """``ca.jacobian(e, v)`` with each row that reads more than DENSE_ROW of v (a sum over a whole
+    structure, e.g. a layer's work or dissipation) taken alone, in reverse mode: CasADi colours
+    the columns of a Jacobian as a whole, and one dense row makes that cost the square of its size."""
+    import numpy as np
+    reads = np.bincount(np.asarray(ca.jacobian_sparsity(e, v).get_triplet()[0], dtype=int), minlength=e.numel())
+    dense = np.flatnonzero(reads > DENSE_ROW)
+    if not len(dense):
+        return ca.jacobian(e, v)
+    rest = np.flatnonzero(reads <= DENSE_ROW)
+    stacked = ca.vertcat(ca.jacobian(e[rest.tolist()], v), *[ca.jacobian(e[int(i)], v) for i in dense])
+    order = np.argsort(np.concatenate([rest, dense]))            # back to the rows of e
+    return stacked[order.tolist(), :]
 
 
 def on_sx_graph(model, recorder, ode):
@@ -111,22 +130,24 @@ def oracle_functions(name, recorder: Recorder, t, x, p, ode, z=None, alg=None):
 
     # one Jacobian of everything, e = (ode, alg) in v = (t, x, z, p), split into blocks at the end
     e, v = ca.vertcat(ode, alg), ca.vertcat(t, x, z, p)
-    J = ca.jacobian(e, v)
+    J = sparse_jacobian(e, v)
     if placeholders:
-        A_all = ca.jacobian(e, ca.vertcat(*placeholders))
-        start = 0
+        A_all = sparse_jacobian(e, ca.vertcat(*placeholders))
+        # the chain rule as three products, each linear in the number of calls:
+        # de/dv += A_all[:, read] B D, with D = d(all arguments)/dv, B the compiled blocks dg_c/da of
+        # each call (the rows of g_c the DAE reads) side by side per call and diagonal over calls
+        start, read, B, arguments = 0, [], [], []
         for kind, args, y in recorder.calls:
             A = A_all[:, start:start + y.numel()]
+            if A.nnz():
+                rows = sorted(set(A.sparsity().get_col()))      # the components of y_c that the DAE reads
+                read += [start + r for r in rows]
+                B.append(ca.horzcat(*[block[rows, :] for block in ext.blocks(kind, args, shared)]))
+                arguments += [ca.vec(a) for a in args]
             start += y.numel()
-            if A.nnz() == 0:
-                continue
-            rows = sorted(set(A.sparsity().get_col()))      # the components of y_c that the DAE reads
-            dy = ca.SX(len(rows), v.numel())
-            for a, block in zip(args, ext.blocks(kind, args, shared)):
-                da = ca.jacobian(a, v)
-                if da.nnz():
-                    dy += ca.mtimes(block[rows, :], da)
-            J += ca.mtimes(A[:, rows], dy)
+        if read:
+            D = sparse_jacobian(ca.vertcat(*arguments), v)
+            J += ca.mtimes(A_all[:, read], ca.mtimes(ca.diagcat(*B), D))
     J = evaluated(J)
     n_o, n_x, n_z = ode.numel(), x.numel(), z.numel()
     cols = {"t": slice(0, 1), "x": slice(1, 1 + n_x), "z": slice(1 + n_x, 1 + n_x + n_z),

@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symgran.drivers.compiled_ode import Recorder
+from symgran.drivers.compiled_ode import DENSE_ROW, Recorder, sparse_jacobian
 from symgran.drivers.mixed import run_mixed_path
 from symgran.drivers.coupling import sliding_block
 from symgran.drivers.strain_path import StrainStep, constant, ramp, run_strain_path, step_dae
@@ -342,3 +342,16 @@ def test_fig5_on_the_compiled_dae_agrees_with_the_sx_dae(model):
     assert a.t.shape == b.t.shape
     err = np.max(np.abs(_columns(b) - _columns(a)), axis=0) / np.max(np.abs(_columns(a)), axis=0)
     assert np.all(err < 1e-8), err        # rtol 1e-12 on both
+
+
+def test_a_jacobian_with_dense_rows_is_casadis_own():
+    """Rows that read more than DENSE_ROW variables (a structure's sums) are taken alone: the
+    Jacobian is CasADi's, the same sparsity and the same values, its rows in their order."""
+    v = ca.SX.sym("v", 3 * DENSE_ROW)
+    n = v.numel()
+    e = ca.vertcat(ca.sum1(ca.sin(v)), *[v[i] * v[i + 1] for i in range(n - 1)], ca.sum1(v ** 2) * v[0])
+    J, reference = sparse_jacobian(e, v), ca.jacobian(e, v)
+    assert J.sparsity() == reference.sparsity()
+    x = np.random.default_rng(1).normal(size=n)
+    a, b = (np.array(ca.Function("f", [v], [M])(x)) for M in (J, reference))
+    assert np.max(np.abs(a - b)) <= 1e-14 * np.max(np.abs(b)) and np.any(a != 0)
