@@ -1,12 +1,15 @@
 """The layer's cost against its number of cells (issue 17): slope flow from rest on 22 degrees.
 
-    python bench/layer.py                 # 50 ... 400 cells with fixed heights, 5 ... 40 held
+    python bench/layer.py                 # 50 ... 400 cells, fixed and held heights
     python bench/layer.py --quick         # 4 and 8 cells: proves that it runs
 
-For each number of cells and each vertical condition it prints the wall time of the run, the
-integrator's internal steps, the time per internal step and that time per cell: the cost per step
-should grow no faster than linearly with the cells, so the last column should not grow.  Then it
-times `symgran run` of examples/layers/slope_flow_fixed_height.toml (100 cells, 1 s) as a process.
+For each number of cells and each vertical condition it prints the wall time of 0.1 s of flow,
+the integrator's internal steps, the time per internal step and that time per cell: the cost per
+step should grow no faster than linearly with the cells, so the last column should not grow.
+Then 100 held cells for 1 s (the issue's target: at most 10 s), side by side with each held
+cell's stretch taken 1 (``layer_run.stretch``: the change of variable that equalises the hold's
+slopes across the kink of <-D.I>; without it IDAS needs restarts), and `symgran run` of
+examples/layers/slope_flow_fixed_height.toml (100 cells, 1 s) as a process.
 """
 from __future__ import annotations
 
@@ -57,8 +60,13 @@ def cost(model, cells, vertical, duration):
     finally:
         layer_run.layer_ode = made
     per_step = seconds / max(counts["steps"], 1)
-    return {"cells": cells, "vertical": vertical, "seconds": seconds, "steps": counts["steps"],
+    return {"cells": cells, "vertical": vertical, "duration": duration, "seconds": seconds, "steps": counts["steps"],
             "us_per_step": 1e6 * per_step, "us_per_step_and_cell": 1e6 * per_step / cells}
+
+
+def _print(r):
+    print(f"{r['vertical']:>5} {r['cells']:>4} cells, {r['duration']:g} s: {r['seconds']:8.2f} s, {r['steps']:>6} steps, "
+          f"{r['us_per_step']:9.1f} us/step, {r['us_per_step_and_cell']:7.2f} us/step/cell", flush=True)
 
 
 def main(argv=None):
@@ -66,15 +74,23 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     model = Model("granular")
-    sizes = {"fixed": (4, 8) if args.quick else (50, 100, 200, 400),
-             "held": (4, 8) if args.quick else (5, 10, 20, 40)}     # held heights cost far more per cell
+    sizes = (4, 8) if args.quick else (50, 100, 200, 400)
     rows = []
-    for vertical, duration in (("fixed", 0.1), ("held", 0.02)):
-        for n in sizes[vertical]:
-            rows.append(cost(model, n, vertical, duration))
-            r = rows[-1]
-            print(f"{r['vertical']:>5} {r['cells']:>4} cells: {r['seconds']:8.2f} s, {r['steps']:>6} steps, "
-                  f"{r['us_per_step']:9.1f} us/step, {r['us_per_step_and_cell']:7.2f} us/step/cell", flush=True)
+    for vertical in ("fixed", "held"):
+        for n in sizes:
+            rows.append(cost(model, n, vertical, 0.1))
+            _print(rows[-1])
+    n, duration = (8, 0.1) if args.quick else (100, 1.0)
+    rows.append(cost(model, n, "held", duration))
+    _print(rows[-1])
+    stretch = layer_run.stretch
+    layer_run.stretch = lambda system, row, P: np.ones(system.n_cells)
+    try:
+        rows.append(dict(cost(model, n, "held", duration), stretch="1"))
+    finally:
+        layer_run.stretch = stretch
+    print(f"      (each stretch 1: {rows[-1]['seconds']:.2f} s, {rows[-1]['seconds'] / rows[-2]['seconds']:.2f} times "
+          f"as long)", flush=True)
     if not args.quick:
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()

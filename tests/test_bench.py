@@ -62,4 +62,5 @@ def test_the_layer_benchmark_runs_in_quick_mode():
     r = subprocess.run([sys.executable, str(BENCH / "layer.py"), "--quick"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
-    assert len(lines) == 4 and all("us/step/cell" in line for line in lines)
+    assert len(lines) == 6 and sum("us/step/cell" in line for line in lines) == 5
+    assert "each stretch 1" in lines[-1]

@@ -94,9 +94,10 @@ class LayerODE:
     prescribed top's velocity, u, dissipated, work -- then its algebraic states: the velocities
     of the nodes without inertia, then with ``vertical = "held"`` each cell's freed L22.
     ``slots[j - 1]``: where node j's velocity sits in a row.  p = [P, delta, t0, the clock
-    (t_start, duration, v_start, v_end), sigma]: the model's parameters, the call's duration
-    and start time, the clock of the top's prescription and each held cell's branch
-    (``parameters``)."""
+    (t_start, duration, v_start, v_end), stretch]: the model's parameters, the call's duration
+    and start time, the clock of the top's prescription and each held cell's stretch
+    (``parameters``).  A row holds each held cell's L22; the integrator's algebraic state is its
+    w (``layer_ode``), converted at each call (``run``)."""
 
     n_cells: int
     n_x: int                   # the model's states per cell
@@ -144,11 +145,11 @@ class LayerODE:
         return np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], axis=-1)
 
     @staticmethod
-    def parameters(P, duration, t0=0.0, clock=(0.0, 1.0, 0.0, 0.0), sigma=()):
+    def parameters(P, duration, t0=0.0, clock=(0.0, 1.0, 0.0, 0.0), stretch=()):
         """p of a call of ``duration`` s from time t0, the top's prescription on ``clock`` (its start
-        and duration, and for a table's piece its values there), the held cells on their branches
-        ``sigma``."""
-        return np.concatenate([P, [duration, t0, *clock], sigma])
+        and duration, and for a table's piece its values there), the held cells' ``stretch``
+        (``layer_run.stretch``)."""
+        return np.concatenate([P, [duration, t0, *clock], stretch])
 
     def tail(self, Z):
         """(u, dissipated, work) of rows Z."""
@@ -171,7 +172,11 @@ class LayerODE:
         args = {"x0": row[:self.n_diff] - self.offset, "p": p_full}
         integrator = self.integrator
         if self.n_alg:
-            args["z0"] = row[self.n_diff:]
+            z0 = np.array(row[self.n_diff:], dtype=float)
+            if self.held:        # each held cell's L22 as the integrator's w (a first guess: IDAS solves it)
+                k, c = np.asarray(p_full[-self.n_cells:], dtype=float), -z0[-self.n_cells:]
+                z0[-self.n_cells:] = np.where(c > 0, c / k, c)
+            args["z0"] = z0
         captured = self.captured             # IDAS writes its own warnings to stderr: they join its failure
         try:
             with captured:
@@ -181,7 +186,13 @@ class LayerODE:
             raise RuntimeError(said(exc) + (f" (SUNDIALS, in the interval's own time: {chatter})" if chatter
                                             else "")) from exc
         xf = np.array(out["xf"]).T + self.offset
-        return np.column_stack([xf, np.array(out["zf"]).T]) if self.n_alg else xf
+        if not self.n_alg:
+            return xf
+        zf = np.array(out["zf"]).T
+        if self.held:            # w back to L22 = -c
+            k, w = np.asarray(p_full[-self.n_cells:], dtype=float), zf[:, -self.n_cells:]
+            zf[:, -self.n_cells:] = -np.where(w > 0, k * w, w)
+        return np.column_stack([xf, zf])
 
 
 def node_balance(T12, M, M_inertia, g_along, nodes):
@@ -194,7 +205,7 @@ def node_balance(T12, M, M_inertia, g_along, nodes):
 
 def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, alpha=DRIFT_RATE) -> LayerODE:
     """The layer's integrator over tau in [0, 1] (t = t0 + tau delta) with ``n_out`` equal outputs,
-    p = [P, delta, t0, the top's clock, and with ``vertical = "held"`` each cell's branch sigma_i]
+    p = [P, delta, t0, the top's clock, and with ``vertical = "held"`` each cell's stretch k_i]
     (``LayerODE.parameters``); ``externals`` None for the SX graph.
 
     Without inertia a node's force balance is a constraint on the cells' stresses, not on the
@@ -204,10 +215,15 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
 
     it fixes the node's velocity, an algebraic state of IDAS (alpha: Baumgarte's drift correction).
     With ``vertical = "held"`` each cell holds T22 at its overburden the same way, through
-    d/dt T22_i + alpha (T22_i - target_i) = 0, with L22_i its algebraic state.  The stress rate
-    has a kink where D.I = L22_i changes sign (``drivers/mixed.py``); on the branch sigma_i
-    (+1 compaction, -1 dilation) it is written through the branch's affine extension in
-    c_i = -L22_i, which is smooth and exact on the branch.
+    d/dt T22_i + alpha (T22_i - target_i) = 0.  The model's rates have a kink where
+    c_i = -L22_i = -D.I changes sign (the <-D.I> of (28)), and the hold's slope in c_i on the
+    compaction side is about half that on the dilation side (Table 4), so that IDAS's Newton
+    iteration, with a Jacobian from one side, does not converge on the other.  Its algebraic
+    state is w_i instead, with c_i = w_i on the dilation side and c_i = k_i w_i on the
+    compaction side, k_i the ratio of the hold's two slopes at the call's start
+    (``layer_run.stretch``): in w_i the hold has one slope on both sides.  This is a change of
+    variable, not of the model: the model's functions are called at the cell's own L, whatever
+    k_i is.
     """
     n, nx = layer.cells, model.n_x
     held = layer.vertical == "held"
@@ -221,7 +237,7 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     n_p = len(model.parameter_names)
     tau, ys, ps, delta = ca.SX.sym("tau"), ca.SX.sym("y", n_diff), ca.SX.sym("p", n_p), ca.SX.sym("delta")
     t0, clock = ca.SX.sym("t0"), ca.SX.sym("clock", 4)
-    sigma = ca.SX.sym("sigma", n if held else 0)
+    stretch = ca.SX.sym("stretch", n if held else 0)
     ws = ca.SX.sym("w", n_alg)
     offset = np.zeros(n_diff)
     offset[:n * nx] = np.tile(model.layout.reference(), n)
@@ -234,13 +250,13 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     row = ca.vertcat(xs, ws)
     v = [ca.SX(0.0)] + [row[slot[j]] for j in range(1, n + 1)]
     J = [xs[n * nx + i] for i in range(n)] if held else [1.0] * n
-    L22 = [ws[len(massless) + i] for i in range(n)] if held else [0.0] * n
+    w = [ws[len(massless) + i] for i in range(n)] if held else []
+    L22 = [-ca.if_else(w[i] > 0, stretch[i] * w[i], w[i]) for i in range(n)] if held else [0.0] * n
     h = [geometry.h[i] * J[i] for i in range(n)]
     rec = Recorder(externals, nx)
     energetics = list(model.numpy.ENERGETICS_NAMES)
     k12, k22 = list(model.stress_names).index("T12"), list(model.stress_names).index("T22")
     targets = geometry.overburden()
-    I3 = ca.DM(np.eye(3).reshape(9))
     rates, T12, T12_rate, holds, dissipation = [], [], [], [], 0
     for i in range(n):
         x = xs[i * nx:(i + 1) * nx]
@@ -249,19 +265,9 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
         L[L_INDEX["L12"]] = (v[i + 1] - v[i]) / h[i]
         L[L_INDEX["L22"]] = L22[i]
         L = ca.vertcat(*L)
-        if held:
-            # every function of L on the cell's branch of D.I: its affine extension in c = -L22 = -D.I
-            # along I with D' kept, smooth and exact on the branch, so that IDAS never meets the kink
-            c = -L22[i]
-            L0 = L + c / 3 * I3                                  # D.I = 0
-            Ls = L0 - sigma[i] / 3 * I3                          # c = sigma
 
-            def of_L(fun, x=x, c=c, L0=L0, Ls=Ls, s=sigma[i]):
-                at0 = fun(x, L0, ps)
-                return at0 + c * s * (fun(x, Ls, ps) - at0)
-        else:
-            def of_L(fun, x=x, L=L):
-                return fun(x, L, ps)
+        def of_L(fun, x=x, L=L):
+            return fun(x, L, ps)
         rates.append(of_L(rec.rhs_expr))
         T = rec.stress_expr(x, ps)
         T12.append(T[k12])
@@ -293,7 +299,7 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
             work -= geometry.g_normal * geometry.M_load[j] * rise
     ode = ca.vertcat(*rates, *[J[i] * L22[i] for i in range(n_J)], *accel, *top_rate, v[n], dissipation, work)
     ode_tau, alg = delta * ode, ca.vertcat(*alg)
-    p_full = ca.vertcat(ps, delta, t0, clock, sigma)
+    p_full = ca.vertcat(ps, delta, t0, clock, stretch)
     if externals is None:
         dae = {"x": ys, "p": p_full, "t": tau, "ode": on_sx_graph(model, rec, ode_tau)}
         if n_alg:

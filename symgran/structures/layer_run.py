@@ -1,9 +1,11 @@
 """Running a layer: its integration in chunks, its series and profiles, and its failures.
 
 The run is cut into ``profile_samples`` chunks of equal duration, each ``per_chunk`` outputs of
-one CVODES integrator built once (``layer_ode``); a profile is written at every chunk's end.
-A chunk that fails, or whose rows break a cell's invariants, raises ``LayerRunError`` naming the
-time, the cell and its state, with every chunk before it in ``.partial``.
+one integrator built once (``layer_ode``: CVODES, or IDAS for a DAE); a profile is written at
+every chunk's end.  A held chunk that IDAS fails is run again output by output, restarted where
+it fails (``_Chunks``).  A chunk that fails all the same, or whose rows break a cell's invariants,
+raises ``LayerRunError`` naming the time, the cell and its state, with every output before it in
+``.partial``.
 """
 from __future__ import annotations
 
@@ -13,14 +15,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..drivers.coupling import L_INDEX
-from ..drivers.rates import branch_slope
 from ..drivers.strain_path import externals_for, state_violation
 from ..drivers.sundials import said
 from ..runtime.csv_table import write_table
 from .layer import Layer, LayerError, top_velocity
 from .layer_ode import LayerGeometry, layer_ode
 
-__all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "until_keys"]
+__all__ = ["ChunkFailure", "LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "stretch",
+           "until_keys"]
 
 #: the series' columns, in order (``u`` and ``udot`` only with a block on top)
 SERIES = ("t", "step", "h", "v_top", "u", "udot", "kinetic_energy", "stored_energy", "dissipated", "work",
@@ -108,9 +110,8 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     options = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps), "linear_solver": "csparse",
                "disable_internal_warnings": True, "show_eval_warnings": False}
     held = layer.vertical == "held"
-    # held heights: one output per call, each cell's branch checked at every output (``_held_output``)
-    system = layer_ode(model, layer, geometry, externals_for(model, graph), 1 if held else per_chunk, options)
-    sigma = np.ones(n if held else 0)            # each cell's branch of D.I: +1 compaction, -1 dilation
+    chunk = _Chunks(model, layer, geometry, externals_for(model, graph), per_chunk, options, P)
+    system = chunk.system
     v0 = layer.start_rate() * geometry.node_heights() if start_profile is None else v_given
     if layer.top == "block" and layer.udot0 is not None:
         v0[-1] = layer.udot0
@@ -118,16 +119,15 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
         _, b, top, own = layer.top_pieces(steps[0][0])[0]
         v0[-1] = top_velocity(top, 0.0, 0.0, b if own else steps[0][0])
     z = system.state(X0, v0)
-    if held:      # each cell on the branch its hold wants, its freed rate solved there
-        sigma = np.where(_wanted_rate(system, z, P, sigma) < 0, -1.0, 1.0)
+    if held:      # the freed rates of the start, for its row (IDAS solves them again at each call)
         try:
-            z = _freed_on_branch(system, z, P, sigma, range(n))
+            z = _freed_rates(system, z, P)
         except RuntimeError as exc:
             raise LayerError(f"{layer.source}: at the start: {exc}") from exc
     run = _Rows(model, layer, geometry, system, P, z)
     for k, (duration, label, until) in enumerate(steps):
         named = f"step {k + 1}{f' ({label})' if label else ''}"
-        t_step, begin = run.t, run.count - 1             # the step's start and its first row
+        t_step, begin = run.t, run.z                     # the step's start and its first row
         pieces = layer.top_pieces(duration) if layer.top == "velocity" else [(0.0, duration, None, False)]
         for a, b, top, own in pieces:
             # the top's clock: its start and duration, and a table's piece's values at its ends
@@ -139,34 +139,25 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
             for c in range(chunks):
                 start = run.t
                 t = start + dt * np.arange(1, per_chunk + 1) / per_chunk
-                # held heights: output by output (each cell's branch checked at each); else the chunk at once
-                for lo, hi in ([(j, j + 1) for j in range(per_chunk)] if held else [(0, per_chunk)]):
-                    reached = start + dt * lo / per_chunk
-                    try:
-                        if held:
-                            row, sigma = _held_output(system, run.z, P, sigma, dt / per_chunk, reached, clock)
-                            rows = row[None]
-                        else:
-                            rows = system.run(run.z, system.parameters(P, dt, start, clock))
-                    except RuntimeError as exc:
-                        raise LayerRunError(f"{layer.source}: {named}: the integration failed after t = {reached!r} "
-                                            f"s: {said(exc)}", run.result()) from exc
-                    bad = _violation(model, system, rows, rho0, P)
-                    if bad is not None:
-                        j, cell, what = bad
-                        run.add(t[lo:lo + j], rows[:j], k, profile=False)
-                        state = system.cells(rows[j])[cell].tolist()
-                        raise LayerRunError(f"{layer.source}: {named}: cell {cell + 1}: {what} at t = "
-                                            f"{float(t[lo + j])!r} s, state {state}; the integrator no longer "
-                                            f"holds the state (a tighter rtol may)", run.result())
-                    hit = _until_row(run, begin, rows, t[lo:hi], until)
-                    if hit is not None:
-                        run.add(t[lo:lo + hit], rows[:hit], k, profile=True)
-                        break
-                    run.add(t[lo:hi], rows, k, profile=hi == per_chunk)
-                else:
-                    continue
-                break
+                try:
+                    rows = chunk(run.z, dt, start, clock)
+                except ChunkFailure as exc:
+                    run.add(t[:len(exc.rows)], exc.rows, k, profile=False)
+                    raise LayerRunError(f"{layer.source}: {named}: the integration failed after t = {run.t!r} s: "
+                                        f"{said(exc)}", run.result()) from exc
+                bad = _violation(model, system, rows, rho0, P)
+                if bad is not None:
+                    j, cell, what = bad
+                    run.add(t[:j], rows[:j], k, profile=False)
+                    state = system.cells(rows[j])[cell].tolist()
+                    raise LayerRunError(f"{layer.source}: {named}: cell {cell + 1}: {what} at t = "
+                                        f"{float(t[j])!r} s, state {state}; the integrator no longer "
+                                        f"holds the state (a tighter rtol may)", run.result())
+                hit = _until_row(run, begin, rows, t, until)
+                if hit is not None:
+                    run.add(t[:hit], rows[:hit], k, profile=True)
+                    break
+                run.add(t, rows, k)
             else:
                 continue
             break
@@ -205,26 +196,26 @@ def _steps(layer, steps):
 
 def _until_row(run, begin, rows, t, until):
     """The number of ``rows`` (at times t) to keep: up to and with the first at which the step's
-    ``until`` holds, counted from the step's first row ``begin`` (None: not reached); 0 where it
-    holds at the step's start.  The rows before ``rows`` were checked, and did not reach it."""
+    ``until`` holds, judged from the step's first row ``begin`` (None: not reached); 0 where it
+    holds at the step's start.  The rows before ``rows`` were checked, and did not reach it, so
+    only the step's first row and the last row kept (``run.z``, at ``run.t``) are needed."""
     if not until:
         return None
-    Z = np.concatenate([run.Z_from(begin), rows])
-    T = np.concatenate([run.T_from(begin), t])
-    series = _series(run.model, run.layer, run.geometry, run.system, run.P, Z)
+    series = _series(run.model, run.layer, run.geometry, run.system, run.P, np.concatenate([begin[None], rows]))
     first = None
     for key, value in until.items():
         if key == "steady":
+            Z = np.concatenate([run.z[None], rows])
             X = np.concatenate([run.system.cells(Z).reshape(len(Z), -1), run.system.J(Z)], axis=1)
-            rate = np.max(np.abs(np.diff(X, axis=0)), axis=1) / np.diff(T)
+            rate = np.max(np.abs(np.diff(X, axis=0)), axis=1) / np.diff(np.concatenate([[run.t], t]))
             hits = np.flatnonzero(rate < value) + 1
         else:
             q = series[key]
             s0 = np.sign(q[0] - value)
-            hits = np.flatnonzero(np.sign(q - value) != s0) if s0 != 0 else np.array([0])
+            hits = np.flatnonzero(np.sign(q[1:] - value) != s0) + 1 if s0 != 0 else np.array([0])
         if len(hits):
             first = int(hits[0]) if first is None else min(first, int(hits[0]))
-    return None if first is None else first - (len(Z) - len(rows)) + 1
+    return first
 
 
 class _Rows:
@@ -253,12 +244,6 @@ class _Rows:
         z[slot] = value
         self.z = z
 
-    def Z_from(self, k):
-        return np.concatenate(self.Z)[k:]
-
-    def T_from(self, k):
-        return np.concatenate(self.T)[k:]
-
     def result(self):
         out = _result(self.model, self.layer, self.geometry, self.system, self.P, np.concatenate(self.T),
                       np.concatenate(self.Z), np.concatenate(self.S), np.array(self.profile_rows))
@@ -266,117 +251,121 @@ class _Rows:
         return out
 
 
-BRANCH_TOL = 1e-9          # 1/s: a cell leaves its branch of D.I when sigma (-L22) < -BRANCH_TOL
-BISECTIONS = 12            # halvings of an output interval to place a branch switch (to 2.4e-4 of it)
-MAX_SWITCHES = 64           # branch switches within one output interval
-
-
 RESTARTS = 12             # halvings of an output interval, at each of which a failed IDAS restarts
+STRETCH_STEP = 1e-6        # 1/s: the one-sided differences in c = -L22 that measure a hold's slopes
+STRETCH_RANGE = (1e-2, 1e2)
 
 
-def _held_output(system, z, P, sigma, dt, t0=0.0, clock=(0.0, 1.0, 0.0, 0.0), halvings=0):
-    """``_held_interval`` over dt; where IDAS fails (its Newton iteration near a cell at rest, where
-    |D'| of (31) has its kink and the freed rates of the cells passing through it are hard to
-    converge), again from z with every freed rate solved afresh, in two halves, down to
-    dt / 2**RESTARTS.  The same input restarts at the same places: the result does not depend on
-    anything but the input."""
-    try:
-        return _held_interval(system, z, P, sigma, dt, t0, clock)
-    except RuntimeError as exc:
-        if halvings >= RESTARTS:
-            raise RuntimeError(f"{said(exc)} (and again from each restart down to {dt!r} s)") from exc
-    z = _freed_on_branch(system, z, P, sigma, range(system.n_cells))
-    row, sigma = _held_output(system, z, P, sigma, dt / 2, t0, clock, halvings + 1)
-    return _held_output(system, row, P, sigma, dt / 2, t0 + dt / 2, clock, halvings + 1)
+class ChunkFailure(RuntimeError):
+    """A chunk that failed: ``rows``, its outputs computed before the failure."""
+
+    def __init__(self, message, rows):
+        super().__init__(message)
+        self.rows = rows
 
 
-def _held_interval(system, z, P, sigma, dt, t0, clock):
-    """The row ``dt`` after ``z`` with each cell on its branch of D.I, and the branches there.
+class _Chunks:
+    """One chunk of ``per_chunk`` outputs of the layer's integrator, called as
+    ``chunk(z, duration, t0, clock)`` -> rows (per_chunk, size).
 
-    A cell whose hold wants the other branch at the interval's end (``_left``) is switched where
-    that began, found by bisection (to dt / 2**BISECTIONS); every other cell runs on.  On the kink
-    itself (steady flow: c = 0) the cells stay where they are: both branches are exact there, so
-    nothing chatters.  ``t0``: the time at z, ``clock``: the top's (``LayerODE.parameters``)."""
-    sigma = sigma.copy()
-    t, row = 0.0, z
+    With held heights each call is given each cell's stretch (``stretch``) at its start.  Where
+    IDAS fails on a chunk (its Newton iteration near a cell at rest: there |D'| of (31), and with
+    it Gamma (32) and I (23), has its kink in the velocities and in c), the chunk is run again output
+    by output on an integrator of one output, built then, each output restarted in halves where it
+    fails, down to 2**-RESTARTS of it, with the stretches and IDAS's freed rates taken afresh at
+    each restart.  The same input restarts at the same places: the result depends on the input
+    only."""
 
-    def run(duration):
-        return system.run(row, system.parameters(P, duration, t0 + t, clock, sigma))[-1]
-    for _ in range(MAX_SWITCHES):
-        end = run(dt - t)
-        if not np.any(_left(system, end, sigma, P)):
-            return end, sigma
-        lo, hi, at = 0.0, dt - t, end
-        for _ in range(BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            r = run(mid)
-            if np.any(_left(system, r, sigma, P)):
-                hi, at = mid, r
-            else:
-                lo = mid
-        switched = _left(system, at, sigma, P)
-        sigma[switched] *= -1
-        # the switched cells' freed rates solved on their new branches, one cell at a time (each L22
-        # enters its own cell's hold only): IDAS's own solve at the next call starts from them
-        row = _freed_on_branch(system, at, P, sigma, np.flatnonzero(switched))
-        t += hi
-    raise RuntimeError(f"the cells switched branch of D.I more than {MAX_SWITCHES} times within one output "
-                       f"interval of {dt!r} s")
+    def __init__(self, model, layer, geometry, externals, per_chunk, options, P):
+        self.build = lambda n_out: layer_ode(model, layer, geometry, externals, n_out, options)
+        self.system, self.P, self.single = self.build(per_chunk), P, None
+
+    def __call__(self, z, dt, t0, clock):
+        system = self.system
+        if not system.held:
+            try:
+                return system.run(z, system.parameters(self.P, dt, t0, clock))
+            except RuntimeError as exc:
+                raise ChunkFailure(said(exc), np.zeros((0, system.size))) from exc
+        try:
+            return system.run(z, system.parameters(self.P, dt, t0, clock, stretch(system, z, self.P)))
+        except RuntimeError:
+            pass
+        if self.single is None:
+            self.single = self.build(1)
+        rows, step = [], dt / system.n_out
+        for j in range(system.n_out):
+            try:
+                z = self._restarting(z, step, t0 + j * step, clock, 0)
+            except RuntimeError as exc:
+                raise ChunkFailure(said(exc), np.array(rows).reshape(len(rows), system.size)) from exc
+            rows.append(z)
+        return np.array(rows)
+
+    def _restarting(self, z, dt, t0, clock, halvings):
+        one = self.single
+        try:
+            return one.run(z, one.parameters(self.P, dt, t0, clock, stretch(one, z, self.P)))[-1]
+        except RuntimeError as exc:
+            if halvings >= RESTARTS:
+                raise RuntimeError(f"{said(exc)} (and again from each restart down to {dt!r} s)") from exc
+        z = self._restarting(_freed_rates(one, z, self.P), dt / 2, t0, clock, halvings + 1)
+        return self._restarting(z, dt / 2, t0 + dt / 2, clock, halvings + 1)
 
 
-def _freed_on_branch(system, row, P, sigma, cells):
-    """``row`` with the freed rate L22 of each of ``cells`` solved on its branch sigma: the cell's
-    hold  F(L0) + c F1 + alpha (T22 - target) = 0  in c = -L22, F on the branch's affine extension
-    (``rates.branch_slope``, as ``layer_ode`` writes it), by Brent's method between c = 0 and the
-    first of sigma * 1e-12, 1e-11, ... that brackets it."""
-    from scipy.optimize import brentq
-    model = system.model
+def _hold(system, row, P):
+    """Each held cell's hold at ``row`` as a function of its c = -L22: d/dt T22 + alpha (T22 - target),
+    from the generated stress rate at the cell's L12 and L22 = -c; ``of(c)`` for all cells (c: N
+    values), ``of(c, i)`` for cell i alone (c: a number)."""
+    model, n = system.model, system.n_cells
     k22 = list(model.stress_names).index("T22")
     X, v, h = system.cells(row), system.velocities(row), system.heights(row)
-    row = row.copy()
-    for i in cells:
-        x, s = X[i], sigma[i]
-        hold = system.alpha * (float(np.asarray(model.numpy.stress(x, P))[k22]) - system.targets[i])
-
-        def residual(c):
-            L = np.zeros(9)
-            L[L_INDEX["L12"]], L[L_INDEX["L22"]] = (v[i + 1] - v[i]) / h[i], -c
-            _, F0, F1 = branch_slope(model.numpy, x, L, P, s, function="stress_rate")
-            return float(F0[k22] + c * F1[k22]) + hold
-        r0 = residual(0.0)
-        for exponent in range(-12, 3):
-            end = s * 10.0 ** exponent
-            if r0 == 0 or np.sign(residual(end)) != np.sign(r0):
-                break
-        else:
-            raise RuntimeError(f"cell {i + 1}: no freed rate L22 holds T22 on the branch of D.I it entered "
-                               f"({'compaction' if s > 0 else 'dilation'})")
-        c = 0.0 if r0 == 0 else brentq(residual, 0.0, end, xtol=1e-300, rtol=4 * np.finfo(float).eps)
-        row[system.size - system.n_cells + i] = -c
-    return row
-
-
-def _left(system, row, sigma, P):
-    """The cells whose hold wants the other branch of D.I: at D.I = 0 their T22 would move away from
-    its target faster than BRANCH_TOL of freed rate can correct (``_wanted_rate``)."""
-    return sigma * _wanted_rate(system, row, P, sigma) < -BRANCH_TOL
-
-
-def _wanted_rate(system, row, P, sigma):
-    """Each cell's freed rate c = -D.I as its hold asks for it at D.I = 0, to first order: the hold's
-    residual r0 there (the T22 rate and its drift term) over the size of its slope on the cell's
-    branch (``rates.branch_slope``).  Its sign is the branch the cell belongs on; read from the
-    generated stress rate, not from IDAS's algebraic states, which are off its error test and so
-    not accurate to the sign of a small c."""
-    model = system.model
-    k22 = list(model.stress_names).index("T22")
-    X, v, h = system.cells(row), system.velocities(row), system.heights(row)
-    L = np.zeros((system.n_cells, 9))
+    L = np.zeros((n, 9))
     L[:, L_INDEX["L12"]] = (v[1:] - v[:-1]) / h
-    _, F0, F1 = branch_slope(model.numpy, X, L, P, sigma, function="stress_rate")
-    r0 = F0[:, k22] + system.alpha * (np.asarray(model.numpy.stress(X, P))[:, k22] - system.targets)
-    slope = np.abs(F1[:, k22])
-    return np.where(slope > 0, r0 / np.where(slope > 0, slope, 1.0), 0.0)
+    drift = system.alpha * (np.asarray(model.numpy.stress(X, P))[:, k22] - system.targets)
+
+    def of(c, i=None):
+        cells = slice(None) if i is None else slice(i, i + 1)
+        M = L[cells].copy()
+        M[:, L_INDEX["L22"]] = -np.asarray(c, dtype=float)
+        value = np.asarray(model.numpy.stress_rate(X[cells], M, P))[:, k22] + drift[cells]
+        return value if i is None else float(value[0])
+    return of
+
+
+def stretch(system, row, P):
+    """Each held cell's stretch k_i at ``row``: the ratio of its hold's slopes in c = -L22 on the
+    dilation and the compaction side of c = 0 (the kink of <-D.I> in (28)), from one-sided
+    differences of the generated stress rate, kept in STRETCH_RANGE; 1 where the slopes differ in
+    sign.  Written in w, c = k w on the compaction side, the hold has one slope on both sides
+    (``layer_ode``)."""
+    hold, e = _hold(system, row, P), STRETCH_STEP
+    at0 = hold(np.zeros(system.n_cells))
+    d_plus, d_minus = (hold(np.full(system.n_cells, e)) - at0) / e, (at0 - hold(np.full(system.n_cells, -e))) / e
+    same = d_plus * d_minus > 0
+    ratio = np.where(same, d_minus / np.where(same, d_plus, 1.0), 1.0)
+    return np.clip(ratio, *STRETCH_RANGE)
+
+
+def _freed_rates(system, row, P):
+    """``row`` with each held cell's freed rate L22 solved: the root c = -L22 of its hold (``_hold``),
+    by Brent's method between c = 0 and the first of +-1e-12, +-1e-11, ... +-100 that brackets it."""
+    from scipy.optimize import brentq
+    hold, n = _hold(system, row, P), system.n_cells
+    r0 = hold(np.zeros(n))
+    ends = [s * 10.0 ** e for e in range(-12, 3) for s in (1.0, -1.0)]
+    brackets = np.array([np.sign(hold(np.full(n, end))) != np.sign(r0) for end in ends])     # (ends, N)
+    row = row.copy()
+    for i in range(n):
+        if r0[i] == 0:
+            c = 0.0
+        elif not brackets[:, i].any():
+            raise RuntimeError(f"cell {i + 1}: no freed rate L22 within 100 /s holds T22 at its overburden")
+        else:
+            end = ends[int(np.argmax(brackets[:, i]))]
+            c = brentq(lambda c: hold(c, i), 0.0, end, xtol=1e-300, rtol=4 * np.finfo(float).eps)
+        row[system.size - n + i] = -c
+    return row
 
 
 def _start(model, layer, X0, P):

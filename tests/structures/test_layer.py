@@ -29,7 +29,7 @@ def _at_rest(model):
 
 
 def _slope(cells, **kw):
-    return Layer(height=H, cells=cells, slope_deg=22.0, vertical="fixed", top="free", **kw)
+    return Layer(height=H, cells=cells, slope_deg=22.0, **{"vertical": "fixed", "top": "free", **kw})
 
 
 def _energy_error(series):
@@ -258,27 +258,30 @@ def test_held_cells_start_at_their_overburden_and_keep_it_while_the_layer_flows(
     assert _energy_error(s) < 1e-6 and np.min(pf["dissipation"]) >= 0
 
 
-def test_a_held_cell_under_a_moving_top_is_the_material_point_holding_t22(model, monkeypatch):
+def test_a_held_cell_under_a_moving_top_is_the_material_point_holding_t22(model):
     """One cell without inertia under a top moving at g0 H, T22 held: the mixed driver's point with
-    T22 held and L12 = g0 (drivers/mixed.py: its own branches of D.I).  They differ only in that the
-    cell's L12 = v / h follows its height (J - 1 = -0.9 %): J and phi_s agree to 1e-4.  Run without
-    branch switches, the cell keeps the compaction branch where it dilates and is 4 to 8 times as far."""
+    T22 held and L12 = g0 (drivers/mixed.py: its own branches of D.I), through compaction into
+    dilation.  They differ only in that the cell's L12 = v / h follows its height (J - 1 = -0.9 %):
+    J and phi_s agree to 1.5e-4 and 1e-4.  The comparison sees the compaction branch: with the
+    compaction coefficient a4 halved in the cell only, they are more than 2.5e-4 and 1.5e-4 apart."""
     from symgran.paths import Hold, Path, Step, run_path
 
-    def both():
+    def both(P_cell):
         layer = Layer(height=H, cells=1, vertical="held", top="velocity", v=G0 * H, inertia=False,
                       start={"gamma_dot": G0}, profile_samples=10)
-        r = run_layer(model, layer, _table5(model), model.parameters(), 1.0, samples=10, rtol=1e-9)
+        r = run_layer(model, layer, _table5(model), P_cell, 1.0, samples=10, rtol=1e-9)
         start = {n: float(r.profiles[n][0, 0]) for n in model.state_names}
         point = run_path(Path(steps=[Step(1.0, L={"L12": Constant(G0)}, held={"T22": Hold()})], initial=start,
                               samples=10), model=model).trajectory.columns
         return (np.max(np.abs(r.series["h"] / H - point["J"])),
                 np.max(np.abs(r.profiles["phi_s"][:, 0] - point["phi_s"])))
-    dJ, dphi = both()
-    assert dJ < 2e-4 and dphi < 1.5e-4
-    monkeypatch.setattr(layer_run, "_left", lambda system, row, sigma, P: np.zeros(len(sigma), bool))
-    dJ, dphi = both()
-    assert dJ > 5e-4 and dphi > 3e-4
+    P = model.parameters()
+    dJ, dphi = both(P)
+    assert dJ < 1.5e-4 and dphi < 1e-4
+    broken = P.copy()
+    broken[list(model.parameter_names).index("a4")] *= 0.5
+    dJ, dphi = both(broken)
+    assert dJ > 2.5e-4 and dphi > 1.5e-4
 
 
 def test_a_given_start_profile_is_the_start_it_describes(model):
@@ -306,20 +309,37 @@ def test_a_held_layer_in_equilibrium_on_a_level_bed_stays_at_rest(model):
     assert np.max(np.abs(r.series["h"] / H - 1)) < 1e-9
 
 
-def test_a_held_layer_sheared_from_rest_by_a_ramped_top_restarts_idas_where_it_fails(model, monkeypatch):
-    """Six held cells under a top ramped from rest: the cells start at rest, where |D'| (31) has its
-    kink, and IDAS's Newton iteration fails there.  Restarted from the last output with every freed
-    rate solved afresh, in halves of the interval, the run goes through, each cell at its
-    overburden and the energy account kept; without restarts it fails."""
-    from symgran.paths import Ramp
-    layer = Layer(height=H, cells=6, vertical="held", top="velocity", v=Ramp(0.0, 0.02), profile_samples=4)
-    r = run_layer(model, layer, _table5(model), model.parameters(), 0.2, samples=40)
+def test_a_held_layer_passing_through_rest_restarts_idas_where_it_fails(model, monkeypatch):
+    """4 held cells in the steady flow of 22 degrees, put on 15: within 0.5 s they slow and ring
+    through rest, where |D'| (31) has its kink, and IDAS's Newton iteration fails on a chunk.  Run
+    again output by output, each restarted in halves where it fails, the run goes through with
+    every cell at its overburden and the energy account kept.  Without restarts it fails, and the
+    outputs of the failed chunk before the failure are kept."""
+    layer = Layer(height=H, cells=4, slope_deg=15.0, vertical="held", top="free",
+                  start={"steady_slope_deg": 22.0}, profile_samples=2)
+    r = run_layer(model, layer, _table5(model), model.parameters(), 0.6, samples=12)
     s, pf = r.series, r.profiles
-    assert s["t"][-1] == pytest.approx(0.2) and s["v_top"][-1] == pytest.approx(0.02, rel=1e-6)
+    assert s["t"][-1] == pytest.approx(0.6) and s["v_top"][-1] < 0.1 * s["v_top"][0]
     assert np.max(np.abs(pf["T22"] / pf["T22"][0] - 1)) < 1e-6 and _energy_error(s) < 1e-6
     monkeypatch.setattr(layer_run, "RESTARTS", 0)
-    with pytest.raises(LayerRunError, match="IDA_CONV_FAIL"):
-        run_layer(model, layer, _table5(model), model.parameters(), 0.2, samples=40)
+    with pytest.raises(LayerRunError, match="IDA_CONV_FAIL") as failed:
+        run_layer(model, layer, _table5(model), model.parameters(), 0.6, samples=12)
+    assert failed.value.partial.series["t"][-1] > 0.3 + 1e-9        # within the failed chunk [0.3, 0.6]
+
+
+def test_a_held_cells_stretch_is_a_change_of_variable_that_leaves_the_result(model, monkeypatch):
+    """The stretch k that equalises each hold's slopes on the two sides of the kink of <-D.I> (28)
+    is a change of the algebraic variable only: with every k taken 1.5 times as large, a held
+    layer flowing from rest is the same to 1e-6 in v_top and h, at rtol 1e-8."""
+    layer = _slope(8, vertical="held", profile_samples=4)
+    P, x0 = model.parameters(), _table5(model)
+    a = run_layer(model, layer, x0, P, 0.2, samples=20, rtol=1e-8).series
+    stretch = layer_run.stretch
+    monkeypatch.setattr(layer_run, "stretch", lambda system, row, P: 1.5 * stretch(system, row, P))
+    b = run_layer(model, layer, x0, P, 0.2, samples=20, rtol=1e-8).series
+    assert not np.array_equal(a["v_top"], b["v_top"])                 # another route to the same result
+    assert np.max(np.abs(a["v_top"] - b["v_top"])) < 1e-6 * np.max(np.abs(a["v_top"]))
+    assert np.max(np.abs(a["h"] - b["h"])) < 1e-6 * H
 
 
 def test_a_prescribed_tops_jump_is_an_impulse_whose_work_the_account_keeps(model, monkeypatch):

@@ -83,6 +83,58 @@ def test_a_held_layer_released_from_rest_reaches_the_steady_profile(model):
     assert np.max(np.abs(r.profiles["y"][-1] - prof["y"])) < 0.01 * H
 
 
+def _released(model, cells, duration, profile_samples, samples):
+    """A held layer of ``cells`` released from rest on 22 degrees, and the semi-analytic steady
+    profile at its cells' centres (their own masses)."""
+    P = model.parameters()
+    layer = Layer(height=H, cells=cells, slope_deg=SLOPE, vertical="held", top="free", profile_samples=profile_samples)
+    r = run_layer(model, layer, _table5(model), P, duration, samples=samples)
+    X0 = np.column_stack([r.profiles[n][0] for n in model.state_names])
+    dm = np.asarray(model.numpy.density(X0, P)) * H / cells
+    depth = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
+    return r, steady_slope_profile(model, P, SLOPE, G, dm.sum(), depth, _table5(model), 0.758618, points=400)
+
+
+@pytest.mark.slow
+def test_a_held_layer_of_100_cells_released_from_rest_reaches_the_steady_profile(model):
+    """100 held cells from rest on 22 degrees: from 0.5 s of flow on, their centre velocities are
+    the semi-analytic profile's to 1 % of the top's, and their heights to 0.1 % of H; the
+    difference still falls (0.44 % at 1 s, 0.16 % at 3 s: the top cells, which shear least,
+    settle last)."""
+    r, prof = _released(model, 100, 3.0, 6, 6)
+    error = np.max(np.abs(r.profiles["v"] - prof["v"]), axis=1) / prof["v"][-1]
+    heights = np.max(np.abs(r.profiles["y"] - prof["y"]), axis=1) / H
+    print(f"max |v - v_steady| / v_top at t = {r.profile_times}: {error}")
+    late = r.profile_times >= 0.5
+    assert np.all(error[late] < 0.01) and np.all(heights[late] < 1e-3)
+    assert error[-1] < 0.5 * error[r.profile_times == 1.0][0]
+
+
+@pytest.mark.slow
+def test_a_held_layers_surface_velocity_and_profile_converge_as_the_cells_double(model):
+    """Held layers of 12, 24, 48 and 96 cells from rest on 22 degrees for 3 s: the largest
+    difference of v_top over the last 1.5 s and of the centre velocities at 3 s (each coarse cell
+    against the mean of its two fine ones) fall as the cells double, and so does the difference
+    from the semi-analytic steady profile, towards what the flow has yet to settle (0.16 %).  The
+    observed orders are printed (between 1 and 2)."""
+    runs = {n: _released(model, n, 3.0, 3, 30) for n in (12, 24, 48, 96)}
+    d_top, d_profile, steady = [], [], []
+    for n in (12, 24, 48):
+        (a, _), (b, _) = runs[n], runs[2 * n]
+        late = a.series["t"] >= 1.5
+        d_top.append(np.max(np.abs(a.series["v_top"][late] - b.series["v_top"][late])))
+        fine = b.profiles["v"][-1]
+        d_profile.append(np.max(np.abs(a.profiles["v"][-1] - 0.5 * (fine[0::2] + fine[1::2]))))
+    for n, (r, prof) in runs.items():
+        steady.append(np.max(np.abs(r.profiles["v"][-1] - prof["v"])) / prof["v"][-1])
+    for name, d in (("v_top", d_top), ("profile", d_profile)):
+        print(f"{name}: differences for N = 12, 24, 48 against 2N: {d}; observed orders "
+              f"{np.log2(np.array(d[:-1]) / np.array(d[1:]))}")
+    print(f"max |v - v_steady| / v_top at 3 s for N = 12 ... 96: {steady}")
+    assert all(d[k + 1] < d[k] for d in (d_top, d_profile) for k in range(2))
+    assert all(steady[k + 1] < steady[k] for k in range(3)) and steady[-1] < 0.005
+
+
 @pytest.mark.slow
 def test_a_layer_in_the_steady_flow_of_22_degrees_decelerates_on_15_and_creeps(model):
     """4 held cells in the steady flow of 22 degrees, put on 15 degrees (tan 15 < mu_1): the layer
