@@ -1,10 +1,11 @@
 """The layer's ODE: every cell's model rates, the nodes' momentum balance and the energy account.
 
 States, in this order (``LayerODE``): the model's states of each cell (cell 0 at the bottom), with
-held heights each cell's height ratio J_i, the velocities of the nodes with inertia, the top's
-displacement u, the energy dissipated per area and the work done on the layer per area (by
-gravity and at the top); then the algebraic states of a DAE: the velocities of nodes without
-inertia, with held heights each cell's L22.  With v_0 = 0 and heights h_i:
+held heights each cell's height ratio J_i, the velocities of the nodes with inertia (in a DAE
+their momenta), the top's displacement u, the energy dissipated per area and the work done on
+the layer per area (by gravity and at the top); then the algebraic states of a DAE, cell by cell:
+with held heights the cell's w (its L22 in a row), and the velocity of the node above it.  With
+v_0 = 0 and heights h_i:
 
     x_i' = f(x_i, L_i),   L_i = e1 (x) e2 (v_{i+1} - v_i)/h_i,
     M_j v_j' = T12_j - T12_{j-1} + M_j g sin(theta)       (T12_N: 0 free, and the block is in M_N),
@@ -90,9 +91,10 @@ class LayerODE:
     """Where each quantity sits in a row, and the integrator over tau in [0, 1].
 
     A row is the integrator's states -- the cells' model states, with ``vertical = "held"`` the
-    cells' height ratios J_i = h_i / h_i(0), the velocities of the nodes with inertia, a
-    prescribed top's velocity, u, dissipated, work -- then its algebraic states: the velocities
-    of the nodes without inertia, then with ``vertical = "held"`` each cell's freed L22.
+    cells' height ratios J_i = h_i / h_i(0), the velocities of the nodes with inertia (in a DAE
+    their momenta, ``momenta``), a prescribed top's velocity, u, dissipated, work -- then a DAE's
+    algebraic states, cell by cell: with ``vertical = "held"`` the cell's freed L22
+    (``w_slots``), and the velocity of the node above it.
     ``slots[j - 1]``: where node j's velocity sits in a row.  p = [P, delta, t0, the clock
     (t_start, duration, v_start, v_end), stretch]: the model's parameters, the call's duration
     and start time, the clock of the top's prescription and each held cell's stretch
@@ -112,6 +114,8 @@ class LayerODE:
     targets: np.ndarray | None = None     # each cell's T22 with vertical = "held"
     alpha: float = DRIFT_RATE
     model: object = None
+    w_slots: tuple = ()        # where each held cell's w (a row: its L22) sits
+    momenta: tuple = ()        # a DAE's (slot, node, mass) of each node with inertia: its momentum
     captured: CapturedStderr = field(default_factory=CapturedStderr, repr=False, compare=False)
 
     @property
@@ -137,7 +141,7 @@ class LayerODE:
         """Each cell's L22 (rows, N): the freed rates with ``vertical = "held"``, else 0."""
         if not self.held:
             return np.zeros(Z.shape[:-1] + (self.n_cells,))
-        return Z[..., self.size - self.n_cells:]
+        return Z[..., list(self.w_slots)]
 
     def velocities(self, Z):
         """All N + 1 node velocities (rows, N + 1), the bottom's 0 included."""
@@ -164,6 +168,8 @@ class LayerODE:
         if self.held:
             row[n:n + self.n_cells] = 1.0
         row[list(self.slots)] = np.asarray(v_nodes, dtype=float)[1:]
+        for k, j, mass in self.momenta:
+            row[k] = mass * row[self.slots[j - 1]]
         row[self.n_diff - 3:self.n_diff] = u, dissipated, work
         return row
 
@@ -174,8 +180,9 @@ class LayerODE:
         if self.n_alg:
             z0 = np.array(row[self.n_diff:], dtype=float)
             if self.held:        # each held cell's L22 as the integrator's w (a first guess: IDAS solves it)
-                k, c = np.asarray(p_full[-self.n_cells:], dtype=float), -z0[-self.n_cells:]
-                z0[-self.n_cells:] = np.where(c > 0, c / k, c)
+                at = np.array(self.w_slots) - self.n_diff
+                k, c = np.asarray(p_full[-self.n_cells:], dtype=float), -z0[at]
+                z0[at] = np.where(c > 0, c / k, c)
             args["z0"] = z0
         captured = self.captured             # IDAS writes its own warnings to stderr: they join its failure
         try:
@@ -190,8 +197,9 @@ class LayerODE:
             return xf
         zf = np.array(out["zf"]).T
         if self.held:            # w back to L22 = -c
-            k, w = np.asarray(p_full[-self.n_cells:], dtype=float), zf[:, -self.n_cells:]
-            zf[:, -self.n_cells:] = -np.where(w > 0, k * w, w)
+            at = np.array(self.w_slots) - self.n_diff
+            k, w = np.asarray(p_full[-self.n_cells:], dtype=float), zf[:, at]
+            zf[:, at] = -np.where(w > 0, k * w, w)
         return np.column_stack([xf, zf])
 
 
@@ -234,6 +242,14 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     n_J = n if held else 0
     n_diff = n * nx + n_J + len(inertial) + prescribed + 3
     n_alg = len(massless) + (n if held else 0)
+    # a DAE (IDAS): its algebraic states are each cell's w (held) and the velocity of the node above
+    # it, side by side, and a node with inertia carries its momentum as a differential state.  The
+    # LU of IDAS's Newton matrix (CSparse, in the states' own order) then eliminates each cell with
+    # its neighbours and its cost grows as N; with the velocities among the differential states,
+    # before every algebraic one, it fills in as N^2.
+    is_dae = n_alg > 0
+    if is_dae:
+        n_alg += len(inertial)
     n_p = len(model.parameter_names)
     tau, ys, ps, delta = ca.SX.sym("tau"), ca.SX.sym("y", n_diff), ca.SX.sym("p", n_p), ca.SX.sym("delta")
     t0, clock = ca.SX.sym("t0"), ca.SX.sym("clock", 4)
@@ -243,14 +259,23 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     offset[:n * nx] = np.tile(model.layout.reference(), n)
     offset[n * nx:n * nx + n_J] = 1.0
     xs = ys + ca.DM(offset)
-    slot = {j: n * nx + n_J + k for k, j in enumerate(inertial)}
+    momentum = {j: n * nx + n_J + k for k, j in enumerate(inertial)}      # a DAE's momenta, else velocities
+    slot = {} if is_dae else dict(momentum)
     if prescribed:
         slot[n] = n * nx + n_J + len(inertial)
-    slot.update({j: n_diff + k for k, j in enumerate(massless)})
+    w_slot, k = [], n_diff
+    if is_dae:
+        for i in range(n):                   # cell i's w, then the velocity of node i + 1 (if not prescribed)
+            if held:
+                w_slot.append(k)
+                k += 1
+            if i + 1 in free:
+                slot[i + 1] = k
+                k += 1
     row = ca.vertcat(xs, ws)
     v = [ca.SX(0.0)] + [row[slot[j]] for j in range(1, n + 1)]
     J = [xs[n * nx + i] for i in range(n)] if held else [1.0] * n
-    w = [ws[len(massless) + i] for i in range(n)] if held else []
+    w = [row[k] for k in w_slot]
     L22 = [-ca.if_else(w[i] > 0, stretch[i] * w[i], w[i]) for i in range(n)] if held else [0.0] * n
     h = [geometry.h[i] * J[i] for i in range(n)]
     rec = Recorder(externals, nx)
@@ -279,8 +304,15 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
         dissipation += h[i] * of_L(rec.energetics_expr)[energetics.index("dissipation")]
     M, g = geometry.M, geometry.g_along
     accel = node_balance(T12, M, geometry.M_inertia, g, inertial)
-    alg = [a + alpha * b for a, b in zip(node_balance(T12_rate, np.zeros_like(M), geometry.M_inertia, 0.0, massless),
-                                         node_balance(T12, M, geometry.M_inertia, g, massless))] + holds
+    balance = dict(zip(massless, [a + alpha * b for a, b in zip(
+        node_balance(T12_rate, np.zeros_like(M), geometry.M_inertia, 0.0, massless),
+        node_balance(T12, M, geometry.M_inertia, g, massless))]))
+    if is_dae:        # the momenta's rates; each inertial node's velocity is its momentum over its mass
+        accel = [geometry.M_inertia[j] * a for j, a in zip(inertial, accel)]
+        balance.update({j: v[j] - xs[momentum[j]] / geometry.M_inertia[j] for j in inertial})
+    alg = []
+    for i in range(n):                       # in the algebraic states' order
+        alg += ([holds[i]] if held else []) + ([balance[i + 1]] if is_dae and i + 1 in free else [])
     work = g * sum(M[j] * v[j] for j in range(1, n + 1))
     top_rate = []
     if prescribed:      # its rate in t, d/dtau / delta, of the prescription on its clock
@@ -314,4 +346,5 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
         options = dict(options, suppress_algebraic=True, first_time=FIRST_TIME)
     integ = ca.integrator("layer", "idas" if n_alg else "cvodes", dae, 0.0, grid, options)
     return LayerODE(n, nx, n_diff, tuple(slot[j] for j in range(1, n + 1)), integ, offset, n_out, held, n_alg,
-                    geometry.h.copy(), targets, alpha, model)
+                    geometry.h.copy(), targets, alpha, model, tuple(w_slot),
+                    tuple((momentum[j], j, geometry.M_inertia[j]) for j in inertial) if is_dae else ())

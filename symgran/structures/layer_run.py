@@ -21,8 +21,7 @@ from ..runtime.csv_table import write_table
 from .layer import Layer, LayerError, top_velocity
 from .layer_ode import LayerGeometry, layer_ode
 
-__all__ = ["ChunkFailure", "LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "stretch",
-           "until_keys"]
+__all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "stretch", "until_keys"]
 
 #: the series' columns, in order (``u`` and ``udot`` only with a block on top)
 SERIES = ("t", "step", "h", "v_top", "u", "udot", "kinetic_energy", "stored_energy", "dissipated", "work",
@@ -141,7 +140,7 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
                 t = start + dt * np.arange(1, per_chunk + 1) / per_chunk
                 try:
                     rows = chunk(run.z, dt, start, clock)
-                except ChunkFailure as exc:
+                except _ChunkFailure as exc:
                     run.add(t[:len(exc.rows)], exc.rows, k, profile=False)
                     raise LayerRunError(f"{layer.source}: {named}: the integration failed after t = {run.t!r} s: "
                                         f"{said(exc)}", run.result()) from exc
@@ -253,10 +252,10 @@ class _Rows:
 
 RESTARTS = 12             # halvings of an output interval, at each of which a failed IDAS restarts
 STRETCH_STEP = 1e-6        # 1/s: the one-sided differences in c = -L22 that measure a hold's slopes
-STRETCH_RANGE = (1e-2, 1e2)
+STRETCH_RANGE = (1e-2, 1e2)  # where a stretch is kept: it conditions IDAS's Newton iteration only
 
 
-class ChunkFailure(RuntimeError):
+class _ChunkFailure(RuntimeError):
     """A chunk that failed: ``rows``, its outputs computed before the failure."""
 
     def __init__(self, message, rows):
@@ -272,9 +271,9 @@ class _Chunks:
     IDAS fails on a chunk (its Newton iteration near a cell at rest: there |D'| of (31), and with
     it Gamma (32) and I (23), has its kink in the velocities and in c), the chunk is run again output
     by output on an integrator of one output, built then, each output restarted in halves where it
-    fails, down to 2**-RESTARTS of it, with the stretches and IDAS's freed rates taken afresh at
-    each restart.  The same input restarts at the same places: the result depends on the input
-    only."""
+    fails, down to 2**-RESTARTS of it, each restart with every freed rate solved afresh
+    (``_freed_rates``) and the stretches measured again.  The same input restarts at the same
+    places: the result depends on the input only."""
 
     def __init__(self, model, layer, geometry, externals, per_chunk, options, P):
         self.build = lambda n_out: layer_ode(model, layer, geometry, externals, n_out, options)
@@ -286,7 +285,7 @@ class _Chunks:
             try:
                 return system.run(z, system.parameters(self.P, dt, t0, clock))
             except RuntimeError as exc:
-                raise ChunkFailure(said(exc), np.zeros((0, system.size))) from exc
+                raise _ChunkFailure(said(exc), np.zeros((0, system.size))) from exc
         try:
             return system.run(z, system.parameters(self.P, dt, t0, clock, stretch(system, z, self.P)))
         except RuntimeError:
@@ -298,11 +297,12 @@ class _Chunks:
             try:
                 z = self._restarting(z, step, t0 + j * step, clock, 0)
             except RuntimeError as exc:
-                raise ChunkFailure(said(exc), np.array(rows).reshape(len(rows), system.size)) from exc
+                raise _ChunkFailure(said(exc), np.array(rows).reshape(len(rows), system.size)) from exc
             rows.append(z)
         return np.array(rows)
 
     def _restarting(self, z, dt, t0, clock, halvings):
+        """The row dt after z on the one-output integrator; where IDAS fails, in two halves."""
         one = self.single
         try:
             return one.run(z, one.parameters(self.P, dt, t0, clock, stretch(one, z, self.P)))[-1]
@@ -364,7 +364,7 @@ def _freed_rates(system, row, P):
         else:
             end = ends[int(np.argmax(brackets[:, i]))]
             c = brentq(lambda c: hold(c, i), 0.0, end, xtol=1e-300, rtol=4 * np.finfo(float).eps)
-        row[system.size - n + i] = -c
+        row[system.w_slots[i]] = -c
     return row
 
 
