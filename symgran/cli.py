@@ -256,8 +256,14 @@ def _run_layer(args, path, out, stem, model) -> int:
         _forget_partial(partial[kind])
         print(f"wrote {files[kind]}")
     if not args.no_plots:
+        from .paths.layer_path import steady_of
         from .structures.layer_plot import plot_layer
-        plot_layer(result, out / f"{stem}.png", path.title or stem)
+        try:
+            steady = steady_of(path, result, model)
+        except ValueError as exc:
+            steady = None
+            print(f"note: the figure has no steady flow beside the profiles: {exc}", file=sys.stderr)
+        plot_layer(result, out / f"{stem}.png", path.title or stem, steady)
         print(f"wrote {out / (stem + '.png')}")
     s = result.series
     print(f"checks: energy_residual = {float(abs(s['energy_residual']).max()):.3g} J/m^2 "

@@ -1,5 +1,6 @@
-"""One PNG per layer run: the velocity profiles at the profile times, a space-time map of one
-profile column (``layer.map``, by default the shear rate L12), and the energy account."""
+"""One PNG per layer run: the velocity profiles at the profile times (beside the steady flow, where
+one is given), a space-time map of one profile column (``layer.map``, by default the shear rate
+L12), and the energy account."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,8 @@ import numpy as np
 __all__ = ["plot_layer"]
 
 
-def plot_layer(result, png, title=""):
+def plot_layer(result, png, title="", steady=None):
+    """``steady``: the steady flow's {"y", "v"} at the cells' centres (``steady_profile.steady_centres``)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -16,6 +18,9 @@ def plot_layer(result, png, title=""):
     colours = plt.cm.viridis(np.linspace(0, 1, len(times)))
     for k in range(len(times)):
         a.plot(v[k], y[k], color=colours[k], lw=1)
+    if steady is not None:
+        a.plot(steady["v"], steady["y"], "k--", lw=1.5, label="steady flow (semi-analytic)")
+        a.legend(fontsize=8)
     a.set(xlabel="v1 [m/s]", ylabel="height x2 [m]", title=f"profiles, t = 0 ... {float(times[-1]):.4g} s")
     extent = (float(times[0]), float(times[-1]), 0.0, float(result.series["h"][0]))
     column = result.layer.map

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..drivers.coupling import L_INDEX
 
-__all__ = ["steady_shear_state", "steady_slope_profile", "steady_start"]
+__all__ = ["steady_centres", "steady_shear_state", "steady_slope_profile", "steady_start"]
 
 CONTINUATION = 8            # steps from the guess's stresses to the bottom's
 
@@ -103,3 +103,19 @@ def steady_start(model, P, layer, x_guess, rate_guess=1.0):
     rho_top = float(model.numpy.density(X[-1], P))
     top = prof["v"][n - 1] + prof["gamma_dot"][n - 1] * 0.5 * dm / rho_top
     return X, np.concatenate([[0.0], prof["v"][n:], [top]])
+
+
+def steady_centres(model, P, result, x_guess, rate_guess=1.0):
+    """The steady flow of ``result``'s layer on its own slope, at its cells' centres: {"y", "v", ...}
+    (``steady_slope_profile``), the cells' masses read from the result's first profile.  ``x_guess``:
+    a state in steady simple shear (at any pressure), e.g. the model's; ValueError where no steady
+    shear is found (e.g. a slope below the material's least stress ratio)."""
+    layer = result.layer
+    k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
+    T = np.asarray(model.numpy.stress(x_guess, P))
+    x_guess, rate = steady_shear_state(model, P, T[k22], T[k12], x_guess, rate_guess)
+    X = np.column_stack([result.profiles[name][0] for name in model.state_names])
+    dm = np.asarray(model.numpy.density(X, P), dtype=float).reshape(-1) * layer.height / layer.cells
+    depth = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
+    return steady_slope_profile(model, P, layer.slope_deg, layer.gravity, dm.sum(), depth, x_guess, rate,
+                                points=max(150, 4 * layer.cells))

@@ -202,6 +202,28 @@ def test_the_figure_maps_the_column_the_layer_names_and_a_wrong_one_is_refused(t
     assert "map = 'nope' is not a profile column of model 'granular'; its columns: y, v, L12, L22, J_se" in err
 
 
+
+def test_the_figure_draws_the_steady_flow_beside_the_profiles(tmp_path, monkeypatch, capsys):
+    """A free layer on 22 degrees from Table 5's state: the figure has the semi-analytic steady flow at
+    the cells' centres; on 15 degrees (below mu_1) there is none, and a note says why."""
+    import symgran.structures.layer_plot as layer_plot
+    drawn, real = {}, layer_plot.plot_layer
+
+    def spy(result, png, title="", steady=None):
+        drawn["steady"] = steady
+        real(result, png, title, steady)
+    monkeypatch.setattr(layer_plot, "plot_layer", spy)
+    path = tmp_path / "slope.toml"
+    path.write_text(SLOPE.replace("J_se = 0.9938853\nphi_s = 0.6", 'state = "table5"'))
+    assert main(["run", str(path), "--out", str(tmp_path)]) == 0
+    steady = drawn["steady"]
+    assert len(steady["v"]) == 6 and np.all(np.diff(steady["v"]) > 0) and np.all(np.diff(steady["y"]) > 0)
+    assert (tmp_path / "slope.png").stat().st_size > 0 and "no steady flow" not in capsys.readouterr().err
+    path.write_text(path.read_text().replace("slope_deg = 22.0", "slope_deg = 15.0"))
+    assert main(["run", str(path), "--out", str(tmp_path / "gentle")]) == 0
+    assert drawn["steady"] is None
+    assert "note: the figure has no steady flow beside the profiles: no steady simple shear" in capsys.readouterr().err
+
 STEADY = """
 title = "the steady flow of 22 degrees, on a slope of SLOPE degrees"
 samples = 40

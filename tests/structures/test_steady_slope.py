@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from symgran.structures import Layer, run_layer
-from symgran.structures.steady_profile import steady_shear_state, steady_slope_profile
+from symgran.structures.steady_profile import steady_centres, steady_shear_state, steady_slope_profile
 
 H, CELLS, SLOPE, G = 0.05, 20, 22.0, 9.81
 
@@ -74,10 +74,7 @@ def test_a_held_layer_released_from_rest_reaches_the_steady_profile(model):
     P = model.parameters()
     layer = Layer(height=H, cells=CELLS, slope_deg=SLOPE, vertical="held", top="free", profile_samples=5)
     r = run_layer(model, layer, _table5(model), P, 1.0, samples=5)
-    X0 = np.column_stack([r.profiles[n][0] for n in model.state_names])
-    dm = np.asarray(model.numpy.density(X0, P)) * H / CELLS
-    depth = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
-    prof = steady_slope_profile(model, P, SLOPE, G, dm.sum(), depth, _table5(model), 0.758618, points=150)
+    prof = steady_centres(model, P, r, _table5(model))          # what `symgran run` draws beside the profiles
     v = r.profiles["v"][-1]
     assert np.max(np.abs(v - prof["v"])) < 0.01 * prof["v"][-1]
     assert np.max(np.abs(r.profiles["y"][-1] - prof["y"])) < 0.01 * H
