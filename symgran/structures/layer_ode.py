@@ -224,9 +224,9 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     it fixes the node's velocity, an algebraic state of IDAS (alpha: Baumgarte's drift correction).
     With ``vertical = "held"`` each cell holds T22 at its overburden the same way, through
     d/dt T22_i + alpha (T22_i - target_i) = 0.  The model's rates have a kink where
-    c_i = -L22_i = -D.I changes sign (the <-D.I> of (28)), and the hold's slope in c_i on the
-    compaction side is about half that on the dilation side (Table 4), so that IDAS's Newton
-    iteration, with a Jacobian from one side, does not converge on the other.  Its algebraic
+    c_i = -L22_i = -D.I changes sign (the <-D.I> of (28)), and the hold's slopes in c_i on the two
+    sides differ (by about 2 for the paper's granular model), so that IDAS's Newton iteration,
+    with a Jacobian from one side, does not converge on the other.  Its algebraic
     state is w_i instead, with c_i = w_i on the dilation side and c_i = k_i w_i on the
     compaction side, k_i the ratio of the hold's two slopes at the call's start
     (``layer_run.stretch``): in w_i the hold has one slope on both sides.  This is a change of
