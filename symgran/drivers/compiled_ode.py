@@ -24,6 +24,7 @@ naming the external, and ``graph="sx"`` gives them.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from ..runtime.casadi_externals import ARGUMENTS, sizes
 
@@ -80,7 +81,6 @@ def sparse_jacobian(e, v):
     """``ca.jacobian(e, v)`` with each row that reads more than DENSE_ROW of v (a sum over a whole
     structure, e.g. a layer's work or dissipation) taken alone, in reverse mode: CasADi colours
     the columns of a Jacobian as a whole, and one dense row makes that cost the square of its size."""
-    import numpy as np
     reads = np.bincount(np.asarray(ca.jacobian_sparsity(e, v).get_triplet()[0], dtype=int), minlength=e.numel())
     dense = np.flatnonzero(reads > DENSE_ROW)
     if not len(dense):

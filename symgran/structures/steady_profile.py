@@ -91,9 +91,7 @@ def steady_start(model, P, layer, x_guess, rate_guess=1.0):
     the nodes at their own mass depths, the top node half the top cell's steady shear above its
     centre.  The cells' masses are those of a layer of x_guess's density; ``x_guess``: a state in
     steady simple shear (at any pressure), e.g. the model's, its rate found from ``rate_guess``."""
-    k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
-    T = np.asarray(model.numpy.stress(x_guess, P))
-    x_guess, rate = steady_shear_state(model, P, T[k22], T[k12], x_guess, rate_guess)
+    x_guess, rate = _at_its_own_stresses(model, P, x_guess, rate_guess)
     n = layer.cells
     dm = float(model.numpy.density(x_guess, P)) * layer.height / n
     centres, nodes = (np.arange(n)[::-1] + 0.5) * dm, np.arange(1, n)[::-1] * dm
@@ -111,11 +109,16 @@ def steady_centres(model, P, result, x_guess, rate_guess=1.0):
     a state in steady simple shear (at any pressure), e.g. the model's; ValueError where no steady
     shear is found (e.g. a slope below the material's least stress ratio)."""
     layer = result.layer
-    k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
-    T = np.asarray(model.numpy.stress(x_guess, P))
-    x_guess, rate = steady_shear_state(model, P, T[k22], T[k12], x_guess, rate_guess)
+    x_guess, rate = _at_its_own_stresses(model, P, x_guess, rate_guess)
     X = np.column_stack([result.profiles[name][0] for name in model.state_names])
     dm = np.asarray(model.numpy.density(X, P), dtype=float).reshape(-1) * layer.height / layer.cells
     depth = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
     return steady_slope_profile(model, P, layer.slope_deg, layer.gravity, dm.sum(), depth, x_guess, rate,
                                 points=max(150, 4 * layer.cells))
+
+
+def _at_its_own_stresses(model, P, x_guess, rate_guess):
+    """(x, gamma_dot): the steady simple shear at x_guess's own T22 and T12, from x_guess and rate_guess."""
+    k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
+    T = np.asarray(model.numpy.stress(x_guess, P))
+    return steady_shear_state(model, P, T[k22], T[k12], x_guess, rate_guess)

@@ -86,10 +86,7 @@ def _released(model, cells, duration, profile_samples, samples):
     P = model.parameters()
     layer = Layer(height=H, cells=cells, slope_deg=SLOPE, vertical="held", top="free", profile_samples=profile_samples)
     r = run_layer(model, layer, _table5(model), P, duration, samples=samples)
-    X0 = np.column_stack([r.profiles[n][0] for n in model.state_names])
-    dm = np.asarray(model.numpy.density(X0, P)) * H / cells
-    depth = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
-    return r, steady_slope_profile(model, P, SLOPE, G, dm.sum(), depth, _table5(model), 0.758618, points=400)
+    return r, steady_centres(model, P, r, _table5(model))
 
 
 @pytest.mark.slow
