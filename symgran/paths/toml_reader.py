@@ -10,6 +10,8 @@ import dataclasses
 import math
 from pathlib import Path as _FsPath
 
+import numpy as np
+
 try:
     import tomllib
 except ModuleNotFoundError:      # Python 3.10
@@ -18,6 +20,7 @@ except ModuleNotFoundError:      # Python 3.10
 from derivations import DEFAULT_MODEL
 
 from ..structures.layer import Layer, LayerError
+from ..structures.profile_start import profile_at
 from .positions import Positions
 from .spec import (HELD_NAMES, L_NAMES, MAX_REPEAT_DEPTH, SPIN_NAMES, Block, Constant, Expression,
                    Hold, Path, PathSpecError, Ramp, RampTo, Rate, Repeat, Step, Table, where)
@@ -95,7 +98,28 @@ def bounds_table(table, what, error):
 
 
 def read_path(filename) -> Path:
-    return parse_path(read_text(filename), str(filename))
+    """The path in ``filename``; a layer's start profile is read relative to the file's folder."""
+    return parse_path(read_text(filename), str(filename), _FsPath(filename).resolve().parent)
+
+
+def _layer_table(table, folder, at, named):
+    """The [layer] table, a start profile's file resolved against ``folder``; a layer started from a
+    profile file takes its height and cell count from the file where the table gives none."""
+    start = table.get("start")
+    if isinstance(start, dict) and isinstance(start.get("profile"), str):
+        file = _FsPath(start["profile"])
+        start = table["start"] = {**start, "profile": str(file if folder is None else _FsPath(folder) / file)}
+        if "height" not in table or "cells" not in table:
+            try:
+                _, cells = profile_at(start["profile"], start.get("t"), named)
+            except LayerError as exc:
+                raise PathSpecError(f"{at}: layer.{str(exc).removeprefix(named + ': ')}") from exc
+            table.setdefault("height", float(np.sum(cells["dy"])))
+            table.setdefault("cells", len(cells["dy"]))
+    for key in ("height", "cells"):
+        if key not in table:
+            raise PathSpecError(f"{at}: [layer] needs {key}")
+    return table
 
 
 def _at(source, positions, section, key):
@@ -208,7 +232,7 @@ def _steps(raw_steps, source, positions, index, chain):
     return steps
 
 
-def parse_path(text: str, source: str = "<path>") -> Path:
+def parse_path(text: str, source: str = "<path>", folder=None) -> Path:
     lines = text.splitlines()
     positions = Positions(lines)
     try:
@@ -241,12 +265,8 @@ def parse_path(text: str, source: str = "<path>") -> Path:
         block = Block(**{k: _number(v, f"{_at(source, positions, 'block', k)}: block.{k}") for k, v in b.items()})
     layer = None
     if "layer" in data:
-        at = _at(source, positions, "layer", None)
-        for key in ("height", "cells"):
-            if key not in data["layer"]:
-                raise PathSpecError(f"{at}: [layer] needs {key}")
         named = f"{source}: layer"
-        table = dict(data["layer"])
+        table = _layer_table(dict(data["layer"]), folder, _at(source, positions, "layer", None), named)
         if "v" in table and not isinstance(table["v"], (int, float)):       # a prescription, as of an L component
             table["v"] = _prescription(table["v"], f"{_at(source, positions, 'layer', 'v')}: layer.v")
         try:

@@ -46,7 +46,10 @@ class Layer:
     time since each step's start tau).  ``start``: ``"rest"``, or
     ``{"gamma_dot": g}`` for a uniform shear rate g, the velocity growing linearly from the bottom,
     or ``{"steady_slope_deg": a}`` for the steady flow down a slope of a degrees
-    (``steady_profile.steady_start`` from the start state, which must be in steady simple shear).
+    (``steady_profile.steady_start`` from the start state, which must be in steady simple shear),
+    or ``{"profile": file, "t": t}`` for the cells and nodes of an earlier run's profile file at
+    its time t (by default its last; ``profile_start``): each cell's state and mass, and the nodes'
+    velocities, the file's cell count and layer height those of this layer.
     """
 
     height: float
@@ -126,13 +129,22 @@ class Layer:
             if isinstance(g, (int, float)) and not isinstance(g, bool) and 0 < g < 90:
                 return 0.0               # the steady profile's velocities (``steady_profile.steady_start``)
             raise LayerError(f"{at}.steady_slope_deg = {g!r} must be a number in (0, 90)")
+        if isinstance(self.start, dict) and "profile" in self.start:
+            file, t = self.start["profile"], self.start.get("t")
+            if set(self.start) - {"profile", "t"}:
+                raise LayerError(f"{at} = {self.start!r}: a profile start takes profile and t only")
+            if not isinstance(file, str) or not file:
+                raise LayerError(f"{at}.profile = {file!r} must name a profile file (NAME_profiles.csv)")
+            if t is not None and not (_number(t) and math.isfinite(t)):
+                raise LayerError(f"{at}.t = {t!r} s must be a finite number, one of the file's times")
+            return 0.0                   # the file's velocities (``profile_start``)
         if isinstance(self.start, dict) and set(self.start) == {"gamma_dot"}:
             g = self.start["gamma_dot"]
             if isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g):
                 return float(g)
             raise LayerError(f"{at}.gamma_dot = {g!r} 1/s must be a finite number")
-        raise LayerError(f"{at} = {self.start!r} must be \"rest\", {{gamma_dot = <1/s>}} or "
-                         f"{{steady_slope_deg = <degrees>}}")
+        raise LayerError(f"{at} = {self.start!r} must be \"rest\", {{gamma_dot = <1/s>}}, "
+                         f"{{steady_slope_deg = <degrees>}} or {{profile = \"<NAME_profiles.csv>\", t = <s>}}")
 
 
 def top_velocity(v, t, t_start, duration):

@@ -55,11 +55,17 @@ class LayerGeometry:
     g_normal: float = 0.0       # g cos(theta)
 
     @classmethod
-    def of(cls, layer, rho0):
-        """Masses per area from the cells' initial densities rho0 (N), each cell of height H / N."""
+    def of(cls, layer, rho0, dm=None):
+        """Masses per area from the cells' initial densities rho0 (N), each cell of height H / N;
+        or given masses ``dm`` (N), each cell of height dm / rho0."""
         n = layer.cells
-        h = np.full(n, layer.height / n)
-        dm = np.asarray(rho0, dtype=float) * h
+        rho0 = np.asarray(rho0, dtype=float)
+        if dm is None:
+            h = np.full(n, layer.height / n)
+            dm = rho0 * h
+        else:
+            dm = np.asarray(dm, dtype=float)
+            h = dm / rho0
         M = np.zeros(n + 1)
         M[1:] += 0.5 * dm
         M[:-1] += 0.5 * dm

@@ -20,6 +20,7 @@ from ..drivers.sundials import said
 from ..runtime.csv_table import write_table
 from .layer import Layer, LayerError, top_velocity
 from .layer_ode import LayerGeometry, layer_ode
+from .profile_start import profile_start
 
 __all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "stretch", "until_keys"]
 
@@ -39,8 +40,8 @@ class LayerRunError(RuntimeError):
 @dataclass
 class LayerResult:
     """``series``: one value per output time per column of ``SERIES``; ``profiles``: per profile
-    time (rows), per cell: ``y`` (centre height), ``v`` (centre velocity), ``L12`` and every state,
-    stress and output column of the model; ``times``: the profile times."""
+    time (rows), per cell: ``y`` (centre height), ``v`` (centre velocity), ``dy`` (height), ``L12``,
+    ``L22`` and every state, stress and output column of the model; ``profile_times``: their times."""
 
     layer: Layer
     series: dict
@@ -67,9 +68,10 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
     """The layer from every cell at state ``x0`` (the model's states) with parameters ``P``; with
     ``start = "rest"``, x0's unimodular tensor (an elastic distortion) is the identity.
 
-    ``start_profile``: (X, v) in place of ``layer.start``: each cell's state X (N, n_x) and the N + 1
-    node velocities v (the bottom's 0), e.g. a steady profile (``steady_profile``); with held
-    heights each cell's volumetric scalar is solved again for its overburden.
+    ``start_profile``: (X, v) or (X, v, dm) in place of ``layer.start``: each cell's state X (N, n_x),
+    the N + 1 node velocities v (the bottom's 0) and the cells' masses per area dm (by default those
+    of cells H / N high), e.g. a steady profile (``steady_profile``); with held heights each cell's
+    volumetric scalar is solved again for its overburden, its mass kept.
 
     ``steps``: a duration in s, or a sequence of (duration, label) or (duration, label, until) run
     one after another (a path's [[step]] tables).  ``until``: {series column: value} ends the step at
@@ -94,14 +96,23 @@ def run_layer(model, layer: Layer, x0, P, steps, samples=1000, rtol=1e-6, atol=1
             start_profile = steady_start(model, P, layer, x0)
         except ValueError as exc:
             raise LayerError(f"{layer.source}: start = {layer.start!r}: from the start state: {exc}") from exc
+    if start_profile is None and isinstance(layer.start, dict) and "profile" in layer.start:
+        start_profile = profile_start(model, P, layer)
+    dm = None
     if start_profile is not None:
-        X0, v_given = (np.array(a, dtype=float) for a in start_profile)
-        if X0.shape != (n, model.n_x) or v_given.shape != (n + 1,) or v_given[0] != 0:
+        X0, v_given, *given = (np.array(a, dtype=float) for a in start_profile)
+        if X0.shape != (n, model.n_x) or v_given.shape != (n + 1,) or v_given[0] != 0 or len(given) > 1:
             raise LayerError(f"{layer.source}: start_profile must be the cells' states ({n}, {model.n_x}) and "
-                             f"the {n + 1} node velocities, the bottom's 0; got {X0.shape} and {v_given.shape}")
+                             f"the {n + 1} node velocities, the bottom's 0, then optionally the {n} cells' "
+                             f"masses; got {X0.shape} and {v_given.shape}")
+        if given:
+            dm = given[0]
+            if dm.shape != (n,) or not np.all(np.isfinite(dm) & (dm > 0)):
+                raise LayerError(f"{layer.source}: start_profile's masses must be {n} finite numbers > 0 "
+                                 f"kg/m^2; got {dm.tolist()}")
     elif layer.start == "rest" and model.layout.tensor is not None:      # at rest: no elastic distortion
         X0[:, model.layout.tensor_slice] = model.layout.reference()[model.layout.tensor_slice]
-    X0, geometry = _start(model, layer, X0, P)
+    X0, geometry = _start(model, layer, X0, P, dm)
     rho0 = np.asarray(model.numpy.density(X0, P), dtype=float).reshape(n)
     total = sum(d for d, _, _ in steps)
     per_chunk = max(1, math.ceil(samples / layer.profile_samples))
@@ -368,12 +379,12 @@ def _freed_rates(system, row, P):
     return row
 
 
-def _start(model, layer, X0, P):
-    """The cells' start and the layer's masses.  With ``vertical = "held"`` each cell's volumetric
-    scalar is solved for T22 at its overburden, which depends on the masses above: repeated until
-    the masses no longer change (to 1e-14)."""
+def _start(model, layer, X0, P, dm=None):
+    """The cells' start and the layer's masses (``dm``, or those of cells H / N high).  With
+    ``vertical = "held"`` each cell's volumetric scalar is solved for T22 at its overburden, which
+    depends on the masses above: repeated until the masses no longer change (to 1e-14)."""
     rho0 = np.asarray(model.numpy.density(X0, P), dtype=float).reshape(layer.cells)
-    geometry = LayerGeometry.of(layer, rho0)
+    geometry = LayerGeometry.of(layer, rho0, dm)
     if layer.vertical != "held":
         return X0, geometry
     volumetric = model.layout.volumetric
@@ -386,7 +397,7 @@ def _start(model, layer, X0, P):
         for i, target in enumerate(geometry.overburden()):
             X[i, volumetric[0]] = _solve_for(model, X[i], volumetric[0], k22, target, P, layer.source, i)
         rho = np.asarray(model.numpy.density(X, P), dtype=float).reshape(layer.cells)
-        again = LayerGeometry.of(layer, rho)
+        again = LayerGeometry.of(layer, rho, dm)
         if np.max(np.abs(again.dm - geometry.dm)) <= 1e-14 * np.max(again.dm):
             return X, again
         geometry = again
@@ -418,9 +429,9 @@ def _solve_for(model, x, k, k22, target, P, source, cell):
 
 
 def profile_columns(model):
-    """The profile file's columns after t and cell, in order: y, v, L12, L22, then the model's states,
+    """The profile file's columns after t and cell, in order: y, v, dy, L12, L22, then the model's states,
     stresses, outputs and energetics (a name met twice kept where it is first)."""
-    names = ["y", "v", "L12", "L22", *model.state_names, *model.stress_names, *model.output_names,
+    names = ["y", "v", "dy", "L12", "L22", *model.state_names, *model.stress_names, *model.output_names,
              *model.numpy.ENERGETICS_NAMES]
     return list(dict.fromkeys(names))
 
@@ -473,7 +484,7 @@ def _result(model, layer, geometry, system, P, t, Z, steps, at):
     kernels = model.kernels()
     Xp, Lp = X[at].reshape(-1, system.n_x), L[at].reshape(-1, 9)
     ha = h[at]
-    profiles = {"y": np.cumsum(ha, axis=1) - 0.5 * ha, "v": 0.5 * (v[at, 1:] + v[at, :-1]),
+    profiles = {"y": np.cumsum(ha, axis=1) - 0.5 * ha, "v": 0.5 * (v[at, 1:] + v[at, :-1]), "dy": ha,
                 "L12": L[at][:, :, L_INDEX["L12"]], "L22": L[at][:, :, L_INDEX["L22"]]}
     shape = (len(at), n)
     for k, name in enumerate(model.state_names):

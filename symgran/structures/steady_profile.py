@@ -105,13 +105,13 @@ def steady_start(model, P, layer, x_guess, rate_guess=1.0):
 
 def steady_centres(model, P, result, x_guess, rate_guess=1.0):
     """The steady flow of ``result``'s layer on its own slope, at its cells' centres: {"y", "v", ...}
-    (``steady_slope_profile``), the cells' masses read from the result's first profile.  ``x_guess``:
-    a state in steady simple shear (at any pressure), e.g. the model's; ValueError where no steady
-    shear is found (e.g. a slope below the material's least stress ratio)."""
+    (``steady_slope_profile``), the cells' masses read from the result's first profile (rho dy).
+    ``x_guess``: a state in steady simple shear (at any pressure), e.g. the model's; ValueError
+    where no steady shear is found (e.g. a slope below the material's least stress ratio)."""
     layer = result.layer
     x_guess, rate = _at_its_own_stresses(model, P, x_guess, rate_guess)
     X = np.column_stack([result.profiles[name][0] for name in model.state_names])
-    dm = np.asarray(model.numpy.density(X, P), dtype=float).reshape(-1) * layer.height / layer.cells
+    dm = np.asarray(model.numpy.density(X, P), dtype=float).reshape(-1) * result.profiles["dy"][0]
     depth = dm / 2 + np.concatenate([np.cumsum(dm[::-1])[::-1][1:], [0.0]])
     return steady_slope_profile(model, P, layer.slope_deg, layer.gravity, dm.sum(), depth, x_guess, rate,
                                 points=max(150, 4 * layer.cells))

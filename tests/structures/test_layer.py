@@ -126,7 +126,7 @@ def test_profiles_are_the_cells_at_the_profile_times(model):
     ({"top": "velocity"}, "top = 'velocity' needs v"),
     ({"top": "block", "rho_b": -0.8}, "rho_b = -0.8 kg/m^2 must be a finite number > 0"),
     ({"v": 0.1}, "v = 0.1 applies to top = velocity only, not top = 'free'"),
-    ({"start": "moving"}, "start = 'moving' must be \"rest\", {gamma_dot = <1/s>} or {steady_slope_deg"),
+    ({"start": "moving"}, "start = 'moving' must be \"rest\", {gamma_dot = <1/s>}, {steady_slope_deg"),
     ({"start": {"steady_slope_deg": 95}}, "start.steady_slope_deg = 95 must be a number in (0, 90)"),
     ({"start": {"gamma_dot": float("nan")}}, "start.gamma_dot = nan 1/s must be a finite number"),
     ({"profile_samples": 0}, "profile_samples = 0 must be a whole number >= 1"),

@@ -59,7 +59,7 @@ def test_symgran_run_writes_the_series_and_the_profiles_the_same_bytes_each_time
     assert runs[0] == runs[1]
     series, profiles = (runs[0][n].decode().splitlines() for n in ("slope.csv", "slope_profiles.csv"))
     assert series[0] == "t,step,h,v_top,kinetic_energy,stored_energy,dissipated,work,energy_residual"
-    assert profiles[0].startswith("t,cell,y,v,L12,L22,J_se,") and len(profiles) == 1 + 5 * 6
+    assert profiles[0].startswith("t,cell,y,v,dy,L12,L22,J_se,") and len(profiles) == 1 + 5 * 6
     assert profiles[1].split(",")[:2] == ["0.0", "1.0"] and profiles[-1].split(",")[:2] == ["0.1", "6.0"]
 
 
@@ -199,7 +199,7 @@ def test_the_figure_maps_the_column_the_layer_names_and_a_wrong_one_is_refused(t
     path.write_text(SLOPE.replace('vertical = "fixed"', 'vertical = "fixed"\nmap = "nope"'))
     assert main(["run", str(path), "--out", str(tmp_path / "bad"), "--no-plots"]) == 2
     err = capsys.readouterr().err
-    assert "map = 'nope' is not a profile column of model 'granular'; its columns: y, v, L12, L22, J_se" in err
+    assert "map = 'nope' is not a profile column of model 'granular'; its columns: y, v, dy, L12, L22, J_se" in err
 
 
 
