@@ -277,13 +277,15 @@ class StrainSegments:
         sol = built.run(state, P_full)
         return sol, built.L_values_on_grid(sol, P_full)
 
-    def advance_keeping(self, state, step, t_start, n_out, depth=RECOVERY_DEPTH):
+    def advance_keeping(self, state, step, t_start, n_out, depth=RECOVERY_DEPTH, enough=None):
         """``advance``, and on a failure the outputs reached before it: (X, L, exc or None).
 
         CVODES gives nothing of a call that fails, so the step's outputs are integrated again in
         halves, down to ``depth`` levels (1/64 of the step): the error then carries every output
         before the one the integrator could not reach.  The rows are those halves' (each a fresh
         integration), so they agree with an unfailed run to the tolerance, not to the bit.
+        ``enough(X, L)``: whether the rows of a first half already hold what the caller needs (a
+        step's `until` met); then the second half, where the failure lies, is not integrated again.
         """
         try:
             X, L = self.advance(state, step, t_start, n_out)
@@ -293,11 +295,13 @@ class StrainSegments:
                 return np.zeros((0, self.n_x)), np.zeros((0, 9)), exc
             n1 = n_out // 2
             d1 = step.duration * n1 / n_out
-            X1, L1, e1 = self.advance_keeping(state, _part(step, 0.0, d1), t_start, n1, depth - 1)
-            if e1 is not None or not len(X1):
+            X1, L1, e1 = self.advance_keeping(state, _part(step, 0.0, d1), t_start, n1, depth - 1, enough)
+            if e1 is not None or not len(X1) or (enough is not None and enough(X1, L1)):
                 return X1, L1, e1 or exc
             X2, L2, e2 = self.advance_keeping(X1[-1], _part(step, d1, step.duration - d1), t_start + d1,
-                                              n_out - n1, depth - 1)
+                                              n_out - n1, depth - 1,
+                                              None if enough is None else
+                                              lambda X, L: enough(np.concatenate([X1, X]), np.concatenate([L1, L])))
             return np.concatenate([X1, X2]), np.concatenate([L1, L2]), e2 or exc
 
     def L_at_start(self, state, step, t_start, n_out):

@@ -363,21 +363,12 @@ class _Run:
                 _check_J(step, pieces_L, t_step, t_a, t_b, float(self.state[self.model.n_x]), label)
                 rows = self._piece(step, a, b, pieces_L, t_step, n_out, label, lambda: self.path.where_of(index, chain)(None))
             except PathError as exc:
-                if step.until and depth < 8:
-                    # the condition may be met before the failure: retry the window in halves
-                    mid = 0.5 * (a + b)
-                    todo[:0] = [(a, mid, pieces_L, depth + 1), (mid, b, pieces_L, depth + 1)]
-                    continue
-                self.bar.close()
                 rows = getattr(exc, "rows", None)
-                if isinstance(exc, ExpressionDomainError):
-                    # named at the expression's line, as a bad value read from the file would be
-                    raise ExpressionDomainError(f"{where(exc.key)}: {exc}", self.trajectory(rows), exc.key) from exc
-                found = self._attribute(pieces_L, t_step, times, rows)
-                if found is not None:
-                    raise ExpressionDomainError(f"{where(found[0])}: {found[1]}, between two outputs, where the "
-                                                f"integration failed: {exc}", self.trajectory(rows), found[0]) from exc
-                raise PathError(f"{label}: {exc}", self.trajectory(rows)) from exc
+                # `until` met in the rows before the failure: the step ends there (below), as unfailed
+                if not (step.until and rows is not None and len(rows[0])
+                        and _until_index(self._piece_trajectory(rows), step.until) is not None):
+                    self._failed(exc, step, depth, todo, (a, b, pieces_L), where, label, t_step, times)
+                    continue
             if step.until:
                 k = _until_index(self._piece_trajectory(rows), step.until)     # 0: the piece's start
                 if k is not None:
@@ -391,6 +382,25 @@ class _Run:
                 break
         if step.until and not reached:
             self.notes.append(f"{label}: until {step.until} was not reached within its duration {step.duration!r} s")
+
+    def _failed(self, exc, step, depth, todo, window, where, label, t_step, times):
+        """A window that failed: with `until`, to be retried in halves (the condition may be met before
+        the failure), else raised in words, with the rows computed before it."""
+        a, b, pieces_L = window
+        if step.until and depth < 8:
+            mid = 0.5 * (a + b)
+            todo[:0] = [(a, mid, pieces_L, depth + 1), (mid, b, pieces_L, depth + 1)]
+            return
+        self.bar.close()
+        rows = getattr(exc, "rows", None)
+        if isinstance(exc, ExpressionDomainError):
+            # named at the expression's line, as a bad value read from the file would be
+            raise ExpressionDomainError(f"{where(exc.key)}: {exc}", self.trajectory(rows), exc.key) from exc
+        found = self._attribute(pieces_L, t_step, times, rows)
+        if found is not None:
+            raise ExpressionDomainError(f"{where(found[0])}: {found[1]}, between two outputs, where the "
+                                        f"integration failed: {exc}", self.trajectory(rows), found[0]) from exc
+        raise PathError(f"{label}: {exc}", self.trajectory(rows)) from exc
 
     def _attribute(self, pieces_L, t_step, times, rows):
         """(key, message) of the expression behind a failed integration, between the last output it
@@ -432,7 +442,9 @@ class _Run:
                 step.sub_steps[key] = sub
             if not self.L:
                 self._L_start = self.strain.L_at_start(self.state, sub, t_a, n_out)
-            X, L, exc = self.strain.advance_keeping(self.state, sub, t_a, n_out)
+            def met(X, L):      # `until` met: a failure past that point is not integrated again
+                return _until_index(self._piece_trajectory((grid[:len(X)], X, L)), step.until) is not None
+            X, L, exc = self.strain.advance_keeping(self.state, sub, t_a, n_out, enough=met if step.until else None)
             if exc is not None:       # the outputs reached before the failure are kept
                 last_t, last = (float(grid[len(X) - 1]), X[-1]) if len(X) else (t_a, self.state)
                 err = PathError(f"integration failed after t = {last_t!r}, state {last[:model.n_x].tolist()}: "

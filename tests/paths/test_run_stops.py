@@ -144,3 +144,28 @@ def test_the_invariants_checked_in_batches_stop_the_run_where_they_did_one_piece
     np.testing.assert_array_equal(a.x, b.x)
     for name in ("step", "cycle", "L11"):
         np.testing.assert_array_equal(a.columns[name], b.columns[name])
+
+
+def test_a_failure_past_the_point_where_until_is_met_is_integrated_once(model, monkeypatch):
+    """The example's unloading meets p = 50 Pa, and the integrator fails later in the same window
+    (CV_TOO_MUCH_WORK near zero pressure).  The step ends where `until` is met, from the rows kept
+    before the failure: one failed call, not one per halving of the window (seven, each about 4 s),
+    and the same rows."""
+    from pathlib import Path
+
+    from symgran.drivers.strain_path import StrainSegments
+    advance, failed = StrainSegments.advance, []
+
+    def counted(self, *args, **kw):
+        try:
+            return advance(self, *args, **kw)
+        except RuntimeError:
+            failed.append(args[2])              # t_start
+            raise
+    monkeypatch.setattr(StrainSegments, "advance", counted)
+    from symgran.paths import read_path
+    example = Path(__file__).parents[2] / "examples" / "paths" / "oedometric_compaction.toml"
+    r = run_path(read_path(example), model=model)
+    p, step = r.trajectory.columns["p"], r.trajectory.columns["step"]
+    assert p[step == 2][-1] <= 50.0 < p[step == 2][-2]       # the unloading ended where until is met
+    assert len(failed) == 1
