@@ -317,6 +317,7 @@ def test_a_held_rate_runs_on_across_a_table_breakpoint(model, engine):
     """A step split at a breakpoint of its L12 table holds T22 at its rate from the step's start: the
     later piece takes the step's held value at its start, not its own (which would double the ramp)."""
     text = """
+samples = 400
 [initial]
 state = "table5"
 [[step]]
