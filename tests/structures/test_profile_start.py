@@ -161,3 +161,18 @@ def test_a_path_reads_its_start_profile_beside_it_with_the_files_height_and_cell
         parse_path(RESTART, "<path>", tmp_path / "elsewhere")
     assert main(["run", str(toml), "--out", str(tmp_path / "out"), "--no-plots"]) == 0
     assert (tmp_path / "out" / "restart_profiles.csv").exists()
+
+
+@pytest.mark.parametrize("masses, words", [
+    (np.ones(3), "start_profile's masses must be 4 finite numbers > 0 kg/m^2"),
+    (np.array([1.0, 1.0, -1.0, 1.0]), "start_profile's masses must be 4 finite numbers > 0 kg/m^2"),
+    (np.array([1.0, 1.0, np.nan, 1.0]), "start_profile's masses must be 4 finite numbers > 0 kg/m^2"),
+])
+def test_given_masses_that_cannot_be_the_cells_are_refused(model, masses, words):
+    P, x0 = model.parameters(), _table5(model)
+    start = (np.tile(x0, (CELLS, 1)), np.zeros(CELLS + 1), masses)
+    with pytest.raises(LayerError) as info:
+        run_layer(model, _slope(), x0, P, 0.01, samples=2, start_profile=start)
+    assert words in str(info.value)
+    with pytest.raises(LayerError, match="then optionally the 4 cells' masses"):
+        run_layer(model, _slope(), x0, P, 0.01, samples=2, start_profile=start + (masses,))
