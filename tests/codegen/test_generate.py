@@ -55,42 +55,52 @@ def test_header_names_source_hash_versions_and_command():
     assert "command: symgran generate" in text
 
 
+# the drift checks hold for any model: they run on the smallest shipped one (2 s to generate, not 8)
+SMALL = "maxwell_neo_hookean"
+
+
 @pytest.mark.slow
 def test_check_names_a_hand_edited_file(tmp_path):
     out = tmp_path / "gen"
-    assert run_cli("generate", "granular", "--out", str(out)).returncode == 0
-    target = out / "granular_numpy.py"
-    target.write_text(target.read_text().replace("MODEL = 'granular'", "MODEL = 'granular'  # edited"))
-    r = run_cli("generate", "granular", "--check", "--out", str(out))
+    assert run_cli("generate", SMALL, "--out", str(out)).returncode == 0
+    target = out / f"{SMALL}_numpy.py"
+    target.write_text(target.read_text().replace(f"MODEL = '{SMALL}'", f"MODEL = '{SMALL}'  # edited"))
+    r = run_cli("generate", SMALL, "--check", "--out", str(out))
     assert r.returncode == 1
-    assert "granular_numpy.py: stale" in r.stderr
-    assert "granular_casadi.py" not in r.stderr
+    assert f"{SMALL}_numpy.py: stale" in r.stderr
+    assert f"{SMALL}_casadi.py" not in r.stderr
+
+
+def _small_derivations(tmp_path):
+    """A derivations folder holding only the small model (so that a check of every model is quick)."""
+    src = tmp_path / "derivations"
+    src.mkdir()
+    (src / f"{SMALL}.py").write_text((default_derivations_dir() / f"{SMALL}.py").read_text())
+    return src
 
 
 @pytest.mark.slow
 def test_check_names_a_hand_edited_c_file_and_an_orphan(tmp_path):
-    out = tmp_path / "gen"
-    assert run_cli("generate", "granular", "--out", str(out)).returncode == 0
-    target = out / "granular_c.c"
+    src, out = _small_derivations(tmp_path), tmp_path / "gen"
+    assert run_cli("generate", "--derivations", str(src), "--out", str(out)).returncode == 0
+    target = out / f"{SMALL}_c.c"
     target.write_text(target.read_text().replace("#include <math.h>", "#include <math.h>\n#include <stdio.h>"))
     (out / "old_model_c.c").write_text("/* left behind */\n")
-    r = run_cli("generate", "--check", "--out", str(out))
+    r = run_cli("generate", "--check", "--derivations", str(src), "--out", str(out))
     assert r.returncode == 1
-    assert "granular_c.c: stale" in r.stderr and "old_model_c.c: orphaned" in r.stderr
+    assert f"{SMALL}_c.c: stale" in r.stderr and "old_model_c.c: orphaned" in r.stderr
 
 
 @pytest.mark.slow
 def test_check_fails_when_a_derivation_changes(tmp_path):
-    src = tmp_path / "derivations"
-    src.mkdir()
-    text = (default_derivations_dir() / "granular.py").read_text()
-    (src / "granular.py").write_text(text)
-    out = tmp_path / "gen"
+    src, out = _small_derivations(tmp_path), tmp_path / "gen"
+    text = (src / f"{SMALL}.py").read_text()
     assert run_cli("generate", "--derivations", str(src), "--out", str(out)).returncode == 0
     assert run_cli("generate", "--check", "--derivations", str(src), "--out", str(out)).returncode == 0
-    (src / "granular.py").write_text(text.replace('"a3", 40.0', '"a3", 41.0'))
+    assert '"tau", 1.0,' in text
+    (src / f"{SMALL}.py").write_text(text.replace('"tau", 1.0,', '"tau", 1.5,'))
     r = run_cli("generate", "--check", "--derivations", str(src), "--out", str(out))
-    assert r.returncode == 1 and "granular_numpy.py: stale" in r.stderr and "granular_c.c: stale" in r.stderr
+    assert r.returncode == 1 and f"{SMALL}_numpy.py: stale" in r.stderr and f"{SMALL}_c.c: stale" in r.stderr
 
 
 BROKEN_SYNTAX = "def model(:\n    pass\n"

@@ -255,8 +255,9 @@ def test_sign_procedure_uses_lemmas_and_refuses_what_it_cannot_prove():
 
 @pytest.mark.slow
 def test_cli_exit_codes_and_json():
-    ok = subprocess.run([sys.executable, "-m", "symgran", "verify", "--json", "--samples", "20000"],
-                        capture_output=True, text=True)
+    # the exit codes and the JSON are the command's, whatever the model: the small one passes in 3 s
+    ok = subprocess.run([sys.executable, "-m", "symgran", "verify", "maxwell_neo_hookean", "--json", "--samples",
+                         "20000"], capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
     data = json.loads(ok.stdout)
     assert {c["status"] for c in data["checks"]} == {PASS}
