@@ -22,7 +22,7 @@ from .layer import Layer, LayerError, top_velocity
 from .layer_ode import LayerGeometry, layer_ode
 from .profile_start import profile_start
 
-__all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "stretch", "until_keys"]
+__all__ = ["LayerResult", "LayerRunError", "SERIES", "profile_columns", "run_layer", "folds", "stretch", "until_keys"]
 
 #: the series' columns, in order (``u`` and ``udot`` only with a block on top)
 SERIES = ("t", "step", "h", "v_top", "u", "udot", "kinetic_energy", "stored_energy", "dissipated", "work",
@@ -264,6 +264,7 @@ class _Rows:
 RESTARTS = 12             # halvings of an output interval, at each of which a failed IDAS restarts
 STRETCH_STEP = 1e-6        # 1/s: the one-sided differences in c = -L22 that measure a hold's slopes
 STRETCH_RANGE = (1e-2, 1e2)  # where a stretch is kept: it conditions IDAS's Newton iteration only
+FOLD_POINTS = 41           # where a hold's slope is sampled, on either side of a failed freed rate
 
 
 class _ChunkFailure(RuntimeError):
@@ -319,7 +320,8 @@ class _Chunks:
             return one.run(z, one.parameters(self.P, dt, t0, clock, stretch(one, z, self.P)))[-1]
         except RuntimeError as exc:
             if halvings >= RESTARTS:
-                raise RuntimeError(f"{said(exc)} (and again from each restart down to {dt!r} s)") from exc
+                raise RuntimeError(f"{said(exc)} (and again from each restart down to {dt!r} s)"
+                                   f"{_said_folds(one, z, self.P)}") from exc
         z = self._restarting(_freed_rates(one, z, self.P), dt / 2, t0, clock, halvings + 1)
         return self._restarting(z, dt / 2, t0 + dt / 2, clock, halvings + 1)
 
@@ -342,6 +344,33 @@ def _hold(system, row, P):
         value = np.asarray(model.numpy.stress_rate(X[cells], M, P))[:, k22] + drift[cells]
         return value if i is None else float(value[0])
     return of
+
+
+def folds(system, row, P, points=FOLD_POINTS):
+    """[(cell, L22, L22 at the fold)] of the held cells whose hold (``_hold``) is not monotone in
+    their freed rate within twice its size (at least 1e-3 /s) on either side of it at ``row``: the
+    fold nearest to it, where two freed rates merge and the hold's slope vanishes (index 1 of the
+    DAE breaks down, so IDAS's Newton iteration fails at any step size)."""
+    hold, found = _hold(system, row, P), []
+    for i, slot in enumerate(system.w_slots):
+        c0 = -float(row[slot])
+        c = c0 + np.linspace(-2.0, 2.0, points) * max(abs(c0), 1e-3)
+        slope = np.sign(np.diff([hold(ci, i) for ci in c]))
+        turns = c[1:-1][slope[1:] * slope[:-1] < 0]
+        if len(turns):
+            found.append((i + 1, -c0, -float(turns[np.argmin(np.abs(turns - c0))])))
+    return found
+
+
+def _said_folds(system, row, P):
+    """Words for ``folds`` at the last row IDAS could not leave ("" where there is none)."""
+    found = folds(system, row, P)
+    if not found:
+        return ""
+    cells = "; ".join(f"cell {i}: L22 = {L22:.6g} /s, a fold at {at:.6g} /s" for i, L22, at in found[:3])
+    return (f"; the hold of T22 at the overburden is not monotone in the freed rate beside it ({cells}"
+            f"{'; ...' if len(found) > 3 else ''}): there two freed rates merge, and the layer has no fold "
+            f"follower")
 
 
 def stretch(system, row, P):

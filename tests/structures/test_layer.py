@@ -3,6 +3,7 @@ inputs and failures."""
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -325,6 +326,22 @@ def test_a_held_layer_passing_through_rest_restarts_idas_where_it_fails(model, m
     with pytest.raises(LayerRunError, match="IDA_CONV_FAIL") as failed:
         run_layer(model, layer, _table5(model), model.parameters(), 0.6, samples=12)
     assert failed.value.partial.series["t"][-1] > 0.3 + 1e-9        # within the failed chunk [0.3, 0.6]
+    assert "fold" not in str(failed.value)          # a kink that restarts get through, not a fold
+
+
+def test_a_held_cell_whose_hold_folds_beside_its_freed_rate_is_named(model):
+    """Stiff grains (G_s = 1e6 Pa): within 1 ms of the release the two bottom cells compact so fast
+    that their hold of T22 is not monotone in L22 beside its solution -- a fold, where two freed
+    rates merge and IDAS fails at any step size.  The failure names the cells, their L22 and the
+    folds, in place of only IDAS's flag."""
+    layer = Layer(height=H, cells=20, slope_deg=22.0, vertical="held", top="free", profile_samples=20)
+    with pytest.raises(LayerRunError) as failed:
+        run_layer(model, layer, _table5(model), model.parameters(G_s=1e6), 0.05, samples=100)
+    said = str(failed.value)
+    assert "IDA_CONV_FAIL" in said and "the hold of T22 at the overburden is not monotone" in said
+    found = re.search(r"cell 2: L22 = (\S+) /s, a fold at (\S+) /s", said)
+    assert found and float(found.group(1)) < 0 and abs(float(found.group(2)) - float(found.group(1))) < 0.1
+    assert "cell 3:" not in said            # the cells above hold without a fold
 
 
 def test_a_held_cells_stretch_is_a_change_of_variable_that_leaves_the_result(model, monkeypatch):
