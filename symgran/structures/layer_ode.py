@@ -35,7 +35,7 @@ from ..drivers.sundials import said
 from ..runtime.captured import CapturedStderr
 from .layer import top_velocity
 
-__all__ = ["DRIFT_RATE", "LayerGeometry", "LayerODE", "layer_ode", "node_balance"]
+__all__ = ["DRIFT_RATE", "L22_of_w", "LayerGeometry", "LayerODE", "layer_ode", "node_balance", "w_of_L22"]
 
 DRIFT_RATE = 10.0           # 1/s: Baumgarte's alpha for the force balance of nodes without inertia
 FIRST_TIME = 1e-6           # of a call: where IDAS's solve for consistent algebraic states aims
@@ -187,8 +187,7 @@ class LayerODE:
             z0 = np.array(row[self.n_diff:], dtype=float)
             if self.held:        # each held cell's L22 as the integrator's w (a first guess: IDAS solves it)
                 at = np.array(self.w_slots) - self.n_diff
-                k, c = np.asarray(p_full[-self.n_cells:], dtype=float), -z0[at]
-                z0[at] = np.where(c > 0, c / k, c)
+                z0[at] = w_of_L22(z0[at], np.asarray(p_full[-self.n_cells:], dtype=float))
             args["z0"] = z0
         captured = self.captured             # IDAS writes its own warnings to stderr: they join its failure
         try:
@@ -204,9 +203,20 @@ class LayerODE:
         zf = np.array(out["zf"]).T
         if self.held:            # w back to L22 = -c
             at = np.array(self.w_slots) - self.n_diff
-            k, w = np.asarray(p_full[-self.n_cells:], dtype=float), zf[:, at]
-            zf[:, at] = -np.where(w > 0, k * w, w)
+            zf[:, at] = L22_of_w(zf[:, at], np.asarray(p_full[-self.n_cells:], dtype=float))
         return np.column_stack([xf, zf])
+
+
+def L22_of_w(w, k, where=np.where):
+    """A held cell's L22 from its algebraic state w and stretch k: c = -L22 is w on the dilation
+    side and k w on the compaction side (``layer_ode``); ``where``: np.where, or ca.if_else in SX."""
+    return -where(w > 0, k * w, w)
+
+
+def w_of_L22(L22, k):
+    """The inverse of ``L22_of_w``: the w of a held cell's L22 at stretch k."""
+    c = -np.asarray(L22, dtype=float)
+    return np.where(c > 0, c / k, c)
 
 
 def node_balance(T12, M, M_inertia, g_along, nodes):
@@ -282,7 +292,7 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
     v = [ca.SX(0.0)] + [row[slot[j]] for j in range(1, n + 1)]
     J = [xs[n * nx + i] for i in range(n)] if held else [1.0] * n
     w = [row[k] for k in w_slot]
-    L22 = [-ca.if_else(w[i] > 0, stretch[i] * w[i], w[i]) for i in range(n)] if held else [0.0] * n
+    L22 = [L22_of_w(w[i], stretch[i], ca.if_else) for i in range(n)] if held else [0.0] * n
     h = [geometry.h[i] * J[i] for i in range(n)]
     rec = Recorder(externals, nx)
     energetics = list(model.numpy.ENERGETICS_NAMES)
@@ -296,18 +306,15 @@ def layer_ode(model, layer, geometry: LayerGeometry, externals, n_out, options, 
         L[L_INDEX["L12"]] = (v[i + 1] - v[i]) / h[i]
         L[L_INDEX["L22"]] = L22[i]
         L = ca.vertcat(*L)
-
-        def of_L(fun, x=x, L=L):
-            return fun(x, L, ps)
-        rates.append(of_L(rec.rhs_expr))
+        rates.append(rec.rhs_expr(x, L, ps))
         T = rec.stress_expr(x, ps)
         T12.append(T[k12])
         if massless or held:
-            rate = of_L(rec.stress_rate_expr)
+            rate = rec.stress_rate_expr(x, L, ps)
             T12_rate.append(rate[k12])
             if held:
                 holds.append(rate[k22] + alpha * (T[k22] - targets[i]))
-        dissipation += h[i] * of_L(rec.energetics_expr)[energetics.index("dissipation")]
+        dissipation += h[i] * rec.energetics_expr(x, L, ps)[energetics.index("dissipation")]
     M, g = geometry.M, geometry.g_along
     accel = node_balance(T12, M, geometry.M_inertia, g, inertial)
     balance = dict(zip(massless, [a + alpha * b for a, b in zip(

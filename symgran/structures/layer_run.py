@@ -351,14 +351,14 @@ def folds(system, row, P, points=FOLD_POINTS):
     their freed rate within twice its size (at least 1e-3 /s) on either side of it at ``row``: the
     fold nearest to it, where two freed rates merge and the hold's slope vanishes (index 1 of the
     DAE breaks down, so IDAS's Newton iteration fails at any step size)."""
-    hold, found = _hold(system, row, P), []
-    for i, slot in enumerate(system.w_slots):
-        c0 = -float(row[slot])
-        c = c0 + np.linspace(-2.0, 2.0, points) * max(abs(c0), 1e-3)
-        slope = np.sign(np.diff([hold(ci, i) for ci in c]))
-        turns = c[1:-1][slope[1:] * slope[:-1] < 0]
+    hold, c0 = _hold(system, row, P), -row[list(system.w_slots)]
+    c = c0 + np.linspace(-2.0, 2.0, points)[:, None] * np.maximum(np.abs(c0), 1e-3)     # (points, N)
+    slope = np.sign(np.diff(np.array([hold(ck) for ck in c]), axis=0))
+    found = []
+    for i in range(system.n_cells):
+        turns = c[1:-1, i][slope[1:, i] * slope[:-1, i] < 0]
         if len(turns):
-            found.append((i + 1, -c0, -float(turns[np.argmin(np.abs(turns - c0))])))
+            found.append((i + 1, -float(c0[i]), -float(turns[np.argmin(np.abs(turns - c0[i]))])))
     return found
 
 
