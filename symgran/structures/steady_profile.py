@@ -86,11 +86,14 @@ def steady_slope_profile(model, P, slope_deg, gravity, mass, depths, x_guess, ra
 
 
 def steady_start(model, P, layer, x_guess, rate_guess=1.0):
-    """(X, v): the layer's cells in the steady profile of a slope of ``layer.start["steady_slope_deg"]``
-    and its node velocities, for ``run_layer``'s ``start_profile``: each cell's state at its centre,
-    the nodes at their own mass depths, the top node half the top cell's steady shear above its
-    centre.  The cells' masses are those of a layer of x_guess's density; ``x_guess``: a state in
-    steady simple shear (at any pressure), e.g. the model's, its rate found from ``rate_guess``."""
+    """(X, v, dm): the layer's cells in the steady profile of a slope of
+    ``layer.start["steady_slope_deg"]``, its node velocities and the cells' masses per area, for
+    ``run_layer``'s ``start_profile``: each cell's state at its centre, the nodes at their own mass
+    depths, the top node half the top cell's steady shear above its centre.  The cells' masses are
+    equal, those of a layer of x_guess's density, and the layer is run with them (with the masses
+    of its cells' own densities it would start off the profile: they differ by up to 3 % at Table
+    4's constants).  ``x_guess``: a state in steady simple shear (at any pressure), e.g. the
+    model's, its rate found from ``rate_guess``."""
     x_guess, rate = _at_its_own_stresses(model, P, x_guess, rate_guess)
     n = layer.cells
     dm = float(model.numpy.density(x_guess, P)) * layer.height / n
@@ -100,7 +103,7 @@ def steady_start(model, P, layer, x_guess, rate_guess=1.0):
     X = np.column_stack([prof[name][:n] for name in model.state_names])
     rho_top = float(model.numpy.density(X[-1], P))
     top = prof["v"][n - 1] + prof["gamma_dot"][n - 1] * 0.5 * dm / rho_top
-    return X, np.concatenate([[0.0], prof["v"][n:], [top]])
+    return X, np.concatenate([[0.0], prof["v"][n:], [top]]), np.full(n, dm)
 
 
 def steady_centres(model, P, result, x_guess, rate_guess=1.0):

@@ -311,21 +311,21 @@ def test_a_held_layer_in_equilibrium_on_a_level_bed_stays_at_rest(model):
 
 
 def test_a_held_layer_passing_through_rest_restarts_idas_where_it_fails(model, monkeypatch):
-    """4 held cells in the steady flow of 22 degrees, put on 15: within 0.5 s they slow and ring
+    """4 held cells in the steady flow of 22 degrees, put on 15: within 1 s they slow and ring
     through rest, where |D'| (31) has its kink, and IDAS's Newton iteration fails on a chunk.  Run
     again output by output, each restarted in halves where it fails, the run goes through with
     every cell at its overburden and the energy account kept.  Without restarts it fails, and the
     outputs of the failed chunk before the failure are kept."""
     layer = Layer(height=H, cells=4, slope_deg=15.0, vertical="held", top="free",
                   start={"steady_slope_deg": 22.0}, profile_samples=2)
-    r = run_layer(model, layer, _table5(model), model.parameters(), 0.6, samples=12)
+    r = run_layer(model, layer, _table5(model), model.parameters(), 1.0, samples=12)
     s, pf = r.series, r.profiles
-    assert s["t"][-1] == pytest.approx(0.6) and s["v_top"][-1] < 0.1 * s["v_top"][0]
+    assert s["t"][-1] == pytest.approx(1.0) and s["v_top"][-1] < 0.1 * s["v_top"][0]
     assert np.max(np.abs(pf["T22"] / pf["T22"][0] - 1)) < 1e-6 and _energy_error(s) < 1e-6
     monkeypatch.setattr(layer_run, "RESTARTS", 0)
     with pytest.raises(LayerRunError, match="IDA_CONV_FAIL") as failed:
-        run_layer(model, layer, _table5(model), model.parameters(), 0.6, samples=12)
-    assert failed.value.partial.series["t"][-1] > 0.3 + 1e-9        # within the failed chunk [0.3, 0.6]
+        run_layer(model, layer, _table5(model), model.parameters(), 1.0, samples=12)
+    assert failed.value.partial.series["t"][-1] > 0.0 + 1e-9        # within the failed chunk [0, 0.5]
     assert "fold" not in str(failed.value)          # a kink that restarts get through, not a fold
 
 

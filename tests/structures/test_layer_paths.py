@@ -245,10 +245,13 @@ duration = 0.1
 
 def test_a_layer_started_in_the_steady_flow_of_its_slope_stays_there_and_on_a_gentler_one_slows(model):
     """start = {steady_slope_deg = 22}: the semi-analytic steady profile on 8 held cells.  On 22
-    degrees it is (to the cells' discretisation) the layer's own steady flow; on 15 degrees, below
-    mu_1 = tan(18.9 degrees), the layer slows, to a tenth of its speed within 0.1 s."""
+    degrees it is (to the cells' discretisation) the layer's own steady flow, run with the equal
+    masses the profile was computed for: its height keeps to 5e-5 (with each cell's mass from its
+    own density, up to 3 % off, it moved by 3.3e-4); on 15 degrees, below mu_1 = tan(18.9 degrees),
+    the layer slows, to a tenth of its speed within 0.1 s."""
     same = run_layer_path(parse_path(STEADY.replace("SLOPE", "22.0"), "steady.toml"), model=model).series
     assert 0.07 < same["v_top"][0] < 0.09
     assert np.max(np.abs(same["v_top"] / same["v_top"][0] - 1)) < 0.02
+    assert np.max(np.abs(same["h"] / same["h"][0] - 1)) < 5e-5
     slows = run_layer_path(parse_path(STEADY.replace("SLOPE", "15.0"), "steady.toml"), model=model).series
     assert slows["v_top"][0] == same["v_top"][0] and np.min(slows["v_top"]) < 0.1 * slows["v_top"][0]
