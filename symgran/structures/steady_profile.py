@@ -20,26 +20,62 @@ CONTINUATION = 8            # steps from the guess's stresses to the bottom's
 def steady_shear_state(model, P, T22, T12, x_guess, rate_guess):
     """(x, gamma_dot): the model's state in steady simple shear at rate gamma_dot > 0 with stresses
     T22 and T12, by least squares on the rates, the stress targets and the tensor's det = 1
-    (Levenberg-Marquardt from the guess; every residual at the solution must be below 1e-8)."""
+    (Levenberg-Marquardt from the guess on finite differences, and where that stalls, from there on
+    the generated Jacobians; every residual at the solution must be below 1e-8)."""
     from scipy.optimize import least_squares
     k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
     scale = max(abs(T22), abs(T12), 1e-300)
     layout = model.layout
 
-    def residuals(z):
+    def parts(z):
         x, rate = z[:-1], np.exp(np.clip(z[-1], -300.0, 300.0))     # log rate: LM may try far values
         L = np.zeros(9)
         L[L_INDEX["L12"]] = rate
+        return x, rate, L
+
+    def residuals(z):
+        x, rate, L = parts(z)
         f = np.asarray(model.numpy.rhs(x, L, P)) / rate                  # per unit of shear
         T = np.asarray(model.numpy.stress(x, P))
         return np.concatenate([f, layout.det_defect(x), [(T[k22] - T22) / scale, (T[k12] - T12) / scale]])
+
+    def jacobian(z):
+        """The residuals' derivatives from the generated rhs_jac and stress_jac: exact on either side
+        of the kinks of (28) (phi_s = phi_c, D.I = 0) on which a steady state sits, where the finite
+        differences of the first pass straddle them and can stall (at G_s = 1e7 Pa, near 1e-8)."""
+        x, rate, L = parts(z)
+        f, fx, fL = (np.asarray(a, dtype=float) for a in model.numpy.rhs_jac(x, L, P))
+        Tx = np.asarray(model.numpy.stress_jac(x, P)[1], dtype=float)
+        rows = np.zeros((len(f) + 3, len(z)))
+        rows[:len(f), :-1] = fx / rate
+        rows[:len(f), -1] = fL[:, L_INDEX["L12"]] - f / rate           # d(f / rate)/d(log rate)
+        rows[len(f), :-1] = _det_gradient(layout, x)
+        rows[len(f) + 1, :-1], rows[len(f) + 2, :-1] = Tx[k22] / scale, Tx[k12] / scale
+        return rows
     z0 = np.concatenate([np.asarray(x_guess, dtype=float), [np.log(rate_guess)]])
-    sol = least_squares(residuals, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000)
-    worst = float(np.max(np.abs(residuals(sol.x))))
+    z = least_squares(residuals, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000).x
+    if not np.max(np.abs(residuals(z))) < 1e-8:       # stalled beside a kink: polished on the exact slopes
+        z = least_squares(residuals, z, jac=jacobian, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                          max_nfev=20000).x
+    worst = float(np.max(np.abs(residuals(z))))
     if not worst < 1e-8:
         raise ValueError(f"no steady simple shear found at T22 = {T22!r} Pa, T12 = {T12!r} Pa: the residuals "
                          f"stay at {worst:.3g}")
-    return sol.x[:-1], float(np.exp(sol.x[-1]))
+    return z[:-1], float(np.exp(z[-1]))
+
+
+def _det_gradient(layout, x):
+    """d(det - 1)/dx of the tensor state: tr(cof(B)^T dB) for each of its components (zeros without one)."""
+    out = np.zeros(len(x))
+    if layout.tensor_slice is None:
+        return out
+    B = layout.tensor_matrices(x)
+    cof = np.linalg.det(B) * np.linalg.inv(B).T
+    for k in range(*layout.tensor_slice.indices(len(x))[:2]):
+        e = np.zeros(len(x))
+        e[k] = 1.0
+        out[k] = np.sum(cof * layout.tensor_matrices(e))
+    return out
 
 
 def steady_slope_profile(model, P, slope_deg, gravity, mass, depths, x_guess, rate_guess, points=400):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from symgran.structures import Layer, run_layer
-from symgran.structures.steady_profile import steady_centres, steady_shear_state, steady_slope_profile
+from symgran.structures.steady_profile import steady_centres, steady_shear_state, steady_slope_profile, steady_start
 
 H, CELLS, SLOPE, G = 0.05, 20, 22.0, 9.81
 
@@ -149,3 +149,44 @@ def test_a_layer_in_the_steady_flow_of_22_degrees_decelerates_on_15_and_creeps(m
     assert 0 < late[1] - late[0] and 0 < late[2] - late[1] < late[1] - late[0]
     scale = max(np.abs(s["work"]).max(), s["stored_energy"].max(), s["dissipated"].max())
     assert np.abs(s["energy_residual"]).max() < 1e-6 * scale
+
+
+def test_a_layer_of_stiff_grains_starts_in_bagnolds_profile(model):
+    """steady_start at G_s = 1e7 Pa and kappa_c = 1e-8: the states at the cells' centres and the
+    nodes' velocities, solved with the generated Jacobians (finite differences straddle the kinks
+    of (28) there and stall at residuals of 1e-8).  The nodes below the top have Bagnold's shape,
+    v proportional to 1 - (1 - y / h)^(3/2), to 1e-4, with the nodes' heights y from the cells'
+    masses (the top node's velocity is extrapolated from the top cell's centre)."""
+    P = model.parameters(G_s=1e7, kappa_c=1e-8)
+    layer = Layer(height=H, cells=CELLS, slope_deg=SLOPE, vertical="held", top="free",
+                  start={"steady_slope_deg": SLOPE})
+    X, v, dm = steady_start(model, P, layer, _table5(model))
+    y = np.concatenate([[0.0], np.cumsum(dm / np.asarray(model.numpy.density(X, P)))])
+    shape = 1 - (1 - y / y[-1]) ** 1.5
+    assert v[0] == 0 and np.max(np.abs(v[:-1] / v[-2] - shape[:-1] / shape[-2])) < 1e-4
+    assert np.ptp(dm) == 0 and len(v) == CELLS + 1
+
+
+@pytest.mark.parametrize("cells", [20, pytest.param(100, marks=pytest.mark.slow)])
+def test_a_layer_of_stiffer_grains_without_kappa_floor_reaches_bagnolds_profile(model, cells):
+    """G_s = 1e5 Pa (ten times Table 4's) and kappa_c = 1e-8: over the steady layer I varies by
+    1.4 %, and its semi-analytic profile is Bagnold's to 0.2 %.  Released from rest on 22 degrees,
+    the held layer's centre velocities come within 1 % of Bagnold's profile (at the layer's own
+    height) after about 6 s of flow; the test asserts it at 10 s, and that the difference falls
+    from 5 s to 10 s.  (With G_s = 1e6 Pa the held layer fails within 2 ms of the release:
+    test_layer.py.)"""
+    P = model.parameters(G_s=1e5, kappa_c=1e-8)
+    layer = Layer(height=H, cells=cells, slope_deg=SLOPE, vertical="held", top="free", profile_samples=2)
+    r = run_layer(model, layer, _table5(model), P, 10.0, samples=10)
+    prof = steady_centres(model, P, r, _table5(model))
+    I = _I(model, P, prof)
+    assert (I.max() - I.min()) / I.mean() < 0.02
+    d = P[model.parameter_names.index("d")]
+    off = []
+    for k in (1, 2):                    # at 5 s and at 10 s
+        y, v, dy = r.profiles["y"][k], r.profiles["v"][k], r.profiles["dy"][k]
+        h = y[-1] + dy[-1] / 2
+        bagnold = (2 / 3) * (I.mean() / d) * np.sqrt(G * np.cos(np.radians(SLOPE))) * (h ** 1.5 - (h - y) ** 1.5)
+        off.append(np.max(np.abs(v - bagnold)) / bagnold[-1])
+    assert np.allclose(r.profile_times, [0.0, 5.0, 10.0])
+    assert off[1] < off[0] and off[1] < 0.01
