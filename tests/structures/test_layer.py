@@ -329,14 +329,20 @@ def test_a_held_layer_passing_through_rest_restarts_idas_where_it_fails(model, m
     assert "fold" not in str(failed.value)          # a kink that restarts get through, not a fold
 
 
-def test_a_held_cell_whose_hold_folds_beside_its_freed_rate_is_named(model):
+def test_a_held_cell_whose_hold_folds_beside_its_freed_rate_is_named(model, monkeypatch):
     """Stiff grains (G_s = 1e6 Pa): within 1 ms of the release the two bottom cells compact so fast
     that their hold of T22 is not monotone in L22 beside its solution -- a fold, where two freed
     rates merge and IDAS fails at any step size.  The failure names the cells, their L22 and the
-    folds, in place of only IDAS's flag."""
+    folds, in place of only IDAS's flag.  The fold is (28)'s a4 term's: at the same state with
+    a4 = 0 no cell's hold folds."""
     layer = Layer(height=H, cells=20, slope_deg=22.0, vertical="held", top="free", profile_samples=20)
+    seen, said_folds = [], layer_run._said_folds
+    monkeypatch.setattr(layer_run, "_said_folds", lambda *a: seen.append(a) or said_folds(*a))
     with pytest.raises(LayerRunError) as failed:
         run_layer(model, layer, _table5(model), model.parameters(G_s=1e6), 0.05, samples=100)
+    system, row, P = seen[-1]
+    assert [cell for cell, *_ in layer_run.folds(system, row, P)] == [1, 2]
+    assert layer_run.folds(system, row, model.parameters(G_s=1e6, a4=0.0)) == []
     said = str(failed.value)
     assert "IDA_CONV_FAIL" in said and "the hold of T22 at the overburden is not monotone" in said
     found = re.search(r"cell 2: L22 = (\S+) /s, a fold at (\S+) /s", said)
