@@ -12,17 +12,17 @@ import numpy as np
 
 from ..drivers.coupling import L_INDEX
 
-__all__ = ["steady_centres", "steady_shear_state", "steady_slope_profile", "steady_start"]
+__all__ = ["steady_centres", "steady_shear_residuals", "steady_shear_state", "steady_slope_profile", "steady_start"]
 
 CONTINUATION = 8            # steps from the guess's stresses to the bottom's
 
 
-def steady_shear_state(model, P, T22, T12, x_guess, rate_guess):
-    """(x, gamma_dot): the model's state in steady simple shear at rate gamma_dot > 0 with stresses
-    T22 and T12, by least squares on the rates, the stress targets and the tensor's det = 1
-    (Levenberg-Marquardt from the guess on finite differences, and where that stalls, from there on
-    the generated Jacobians; every residual at the solution must be below 1e-8)."""
-    from scipy.optimize import least_squares
+def steady_shear_residuals(model, P, T22, T12):
+    """(residuals, jacobian) of z = (x, log gamma_dot) for steady simple shear at stresses T22 and
+    T12: the rates per unit of shear, the tensor's det - 1 and the stress misses (over the larger
+    stress).  ``jacobian`` is from the generated rhs_jac and stress_jac: exact on either side of the
+    kinks of (28) (phi_s = phi_c, D.I = 0) on which a steady state sits, which finite differences
+    straddle."""
     k12, k22 = (list(model.stress_names).index(n) for n in ("T12", "T22"))
     scale = max(abs(T22), abs(T12), 1e-300)
     layout = model.layout
@@ -40,9 +40,6 @@ def steady_shear_state(model, P, T22, T12, x_guess, rate_guess):
         return np.concatenate([f, layout.det_defect(x), [(T[k22] - T22) / scale, (T[k12] - T12) / scale]])
 
     def jacobian(z):
-        """The residuals' derivatives from the generated rhs_jac and stress_jac: exact on either side
-        of the kinks of (28) (phi_s = phi_c, D.I = 0) on which a steady state sits, where the finite
-        differences of the first pass straddle them and can stall (at G_s = 1e7 Pa, near 1e-8)."""
         x, rate, L = parts(z)
         f, fx, fL = (np.asarray(a, dtype=float) for a in model.numpy.rhs_jac(x, L, P))
         Tx = np.asarray(model.numpy.stress_jac(x, P)[1], dtype=float)
@@ -52,9 +49,19 @@ def steady_shear_state(model, P, T22, T12, x_guess, rate_guess):
         rows[len(f), :-1] = _det_gradient(layout, x)
         rows[len(f) + 1, :-1], rows[len(f) + 2, :-1] = Tx[k22] / scale, Tx[k12] / scale
         return rows
+    return residuals, jacobian
+
+
+def steady_shear_state(model, P, T22, T12, x_guess, rate_guess):
+    """(x, gamma_dot): the model's state in steady simple shear at rate gamma_dot > 0 with stresses
+    T22 and T12, by least squares on ``steady_shear_residuals``: Levenberg-Marquardt from the guess
+    on finite differences, and where that stalls beside a kink (at G_s = 1e7 Pa, near 1e-8), from
+    there on the generated Jacobians; every residual at the solution must be below 1e-8."""
+    from scipy.optimize import least_squares
+    residuals, jacobian = steady_shear_residuals(model, P, T22, T12)
     z0 = np.concatenate([np.asarray(x_guess, dtype=float), [np.log(rate_guess)]])
     z = least_squares(residuals, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000).x
-    if not np.max(np.abs(residuals(z))) < 1e-8:       # stalled beside a kink: polished on the exact slopes
+    if not np.max(np.abs(residuals(z))) < 1e-8:
         z = least_squares(residuals, z, jac=jacobian, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
                           max_nfev=20000).x
     worst = float(np.max(np.abs(residuals(z))))
@@ -71,7 +78,7 @@ def _det_gradient(layout, x):
         return out
     B = layout.tensor_matrices(x)
     cof = np.linalg.det(B) * np.linalg.inv(B).T
-    for k in range(*layout.tensor_slice.indices(len(x))[:2]):
+    for k in range(layout.tensor_slice.start, layout.tensor_slice.stop):
         e = np.zeros(len(x))
         e[k] = 1.0
         out[k] = np.sum(cof * layout.tensor_matrices(e))

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from symgran.structures import Layer, run_layer
-from symgran.structures.steady_profile import steady_centres, steady_shear_state, steady_slope_profile, steady_start
+from symgran.structures.steady_profile import (steady_centres, steady_shear_residuals, steady_shear_state,
+                                               steady_slope_profile, steady_start)
 
 H, CELLS, SLOPE, G = 0.05, 20, 22.0, 9.81
 
@@ -190,3 +191,18 @@ def test_a_layer_of_stiffer_grains_without_kappa_floor_reaches_bagnolds_profile(
         off.append(np.max(np.abs(v - bagnold)) / bagnold[-1])
     assert np.allclose(r.profile_times, [0.0, 5.0, 10.0])
     assert off[1] < off[0] and off[1] < 0.01
+
+
+@pytest.mark.parametrize("G_s", [1e4, 1e7])
+def test_the_steady_shear_jacobian_is_the_residuals_derivative(model, G_s):
+    """steady_shear_residuals' jacobian (from rhs_jac, stress_jac and det's cofactors) against
+    central differences of its residuals, off the kinks, to 1e-6 of its largest entry."""
+    P = model.parameters(G_s=G_s, kappa_c=1e-8)
+    residuals, jacobian = steady_shear_residuals(model, P, -500.0, 200.0)
+    z = np.concatenate([_table5(model), [np.log(0.9)]])
+    z[1:5] += [2e-3, -1e-3, -1e-3, 3e-3]            # a sheared tensor off det = 1
+    z[-2] -= 0.02                                    # phi_s well below phi_c
+    J, h = jacobian(z), 1e-6
+    numeric = np.column_stack([(residuals(z + h * e) - residuals(z - h * e)) / (2 * h) for e in np.eye(len(z))])
+    assert np.max(np.abs(J - numeric)) < 1e-6 * np.max(np.abs(J))
+    assert abs(residuals(z)[len(z) - 1]) > 1e-5      # the det row is not trivially 0 there
