@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..runtime.tensors import adjugate
 from .rates import I3, _isotropic_split, branch_slope
 
 __all__ = ["FoldOutcome", "applies", "follow"]
@@ -58,19 +59,6 @@ def _split(fd):
 def applies(fd, sigma) -> bool:
     """True on a branch when the freed rates include an isotropic one: the affine case above."""
     return sigma is not None and _split(fd) is not None
-
-
-def _adjugate(M):
-    """adj(M) for a small square M (cofactors), defined where M is singular too."""
-    m = M.shape[0]
-    if m == 1:
-        return np.ones((1, 1))
-    adj = np.empty_like(M)
-    for i in range(m):
-        for j in range(m):
-            minor = np.delete(np.delete(M, i, axis=0), j, axis=1)
-            adj[j, i] = (-1.0) ** (i + j) * np.linalg.det(minor)
-    return adj
 
 
 @dataclass
@@ -154,7 +142,7 @@ def follow(model, P, fd, Lp_fun, target_fun, sigma, t0, x0, outputs, rtol=1e-10,
         R_v = central(lambda vv: residual(t, x[:n], vv)[0], v.copy(), np.full(m, rate_scale))
         R_x = central(lambda xx: residual(t, xx, v)[0], x[:n].copy(), x_scale)
         R_t = central(lambda tt: residual(tt[0], x[:n], v)[0], np.array([t]), np.array([max(duration, 1e-300)]))[:, 0]
-        adj = _adjugate(R_v)
+        adj = adjugate(R_v)
         det = float(np.linalg.det(R_v))
         flow = b * f0 - a * f1
         return L0, f0, f1, a, b, det, (-adj @ (b * R_t + R_x @ flow), -decay * det * (adj @ R))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..drivers.coupling import L_INDEX
+from ..runtime.tensors import SYM_INDEX, adjugate, sym_components
 
 __all__ = ["steady_centres", "steady_shear_residuals", "steady_shear_state", "steady_slope_profile", "steady_start"]
 
@@ -72,16 +73,12 @@ def steady_shear_state(model, P, T22, T12, x_guess, rate_guess):
 
 
 def _det_gradient(layout, x):
-    """d(det - 1)/dx of the tensor state: tr(cof(B)^T dB) for each of its components (zeros without one)."""
+    """d(det - 1)/dx of the tensor state: det's derivative in B is cof(B) = adj(B)^T, and each
+    off-diagonal component sits twice in B (zeros without a tensor)."""
     out = np.zeros(len(x))
-    if layout.tensor_slice is None:
-        return out
-    B = layout.tensor_matrices(x)
-    cof = np.linalg.det(B) * np.linalg.inv(B).T
-    for k in range(layout.tensor_slice.start, layout.tensor_slice.stop):
-        e = np.zeros(len(x))
-        e[k] = 1.0
-        out[k] = np.sum(cof * layout.tensor_matrices(e))
+    if layout.tensor_slice is not None:
+        cof = adjugate(layout.tensor_matrices(x)).T
+        out[layout.tensor_slice] = sym_components(cof) * [1.0 if i == j else 2.0 for i, j in SYM_INDEX]
     return out
 
 
